@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 __all__ = ["Topics", "TOPICS", "QosSpec", "CONTROL_PUB", "CONTROL_SUB", "RECORDED_PUB", "RECORDED_SUB",
            "ROAD_QOS", "FRAME_SEAT", "FRAME_BODY", "COMMAND_TIMEOUT_S", "STATE_JOINTS",
-           "RECORDED_TOPICS"]
+           "RECORDED_TOPICS", "APPLIED_FRESH", "APPLIED_HELD", "APPLIED_PASSIVE",
+           "APPLIED_REFUSED", "APPLIED_CONFLICT", "APPLIED_INACTIVE", "APPLIED_REASONS"]
 
 
 @dataclass(frozen=True)
@@ -23,6 +24,7 @@ class Topics:
     imu: str = "seat/imu"                   # sensor_msgs/Imu
     state: str = "seat/state"               # sensor_msgs/JointState
     command: str = "seat/actuator_cmd"      # geometry_msgs/Vector3Stamped (vector.z = u)
+    applied: str = "seat/applied"           # geometry_msgs/Vector3Stamped, the plant's record
     tyre: str = "bus/tyre_force"            # geometry_msgs/WrenchStamped (force.z = Z_dyn)
     floor_imu: str = "bus/floor_imu"        # sensor_msgs/Imu, seat-floor accelerometer
     stroke: str = "seat/stroke"             # sensor_msgs/JointState, measured z1 - z2 [m], Fa [N]
@@ -43,6 +45,7 @@ RECORDED_TOPICS = {
     TOPICS.imu: "sensor_msgs/msg/Imu",
     TOPICS.state: "sensor_msgs/msg/JointState",
     TOPICS.command: "geometry_msgs/msg/Vector3Stamped",
+    TOPICS.applied: "geometry_msgs/msg/Vector3Stamped",
     TOPICS.tyre: "geometry_msgs/msg/WrenchStamped",
     TOPICS.floor_imu: "sensor_msgs/msg/Imu",
     TOPICS.stroke: "sensor_msgs/msg/JointState",
@@ -54,6 +57,20 @@ RECORDED_TOPICS = {
     TOPICS.vdv: "std_msgs/msg/Float64",
     TOPICS.crest_factor: "std_msgs/msg/Float64",
 }
+
+#: ``/seat/applied``: what the plant applied over each step k -> k+1, one message per step,
+#: stamped with the stamp of state k. ``vector.z`` = the normalised command u applied [-],
+#: ``vector.x`` = why (one of these codes), ``vector.y`` = the age of the command applied,
+#: in steps (0 = fresh; -1 = none ever received). docs/interfaces.md.
+APPLIED_FRESH = 0     # the command computed from state k
+APPLIED_HELD = 1      # no fresh command: the last one held (a missed step)
+APPLIED_PASSIVE = 2   # no fresh command for command_timeout_s (or none yet): u = 0
+APPLIED_REFUSED = 3   # the command answering state k was refused (NaN, wrong frame): held
+APPLIED_CONFLICT = 4  # several publishers on the command topic: u = 0
+APPLIED_INACTIVE = 5  # the plant's command path is not active (lifecycle, lockstep start): u = 0
+APPLIED_REASONS = {APPLIED_FRESH: "fresh", APPLIED_HELD: "held", APPLIED_PASSIVE: "passive",
+                   APPLIED_REFUSED: "refused", APPLIED_CONFLICT: "conflict",
+                   APPLIED_INACTIVE: "inactive"}
 
 #: JointState names of /seat/state: position [m], velocity [m/s], effort [N].
 #: seat: z1, z1dot, Fa (actuator force); body: z2, z2dot, 0; wheel: z3, z3dot, Z_dyn.

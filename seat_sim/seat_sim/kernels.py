@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["plant_step", "seat_acceleration"]
+__all__ = ["plant_step", "seat_acceleration", "open_loop"]
 
 
 @njit(cache=True, fastmath=False)
@@ -29,6 +29,19 @@ def seat_acceleration(Ca, x):
     for j in range(x.shape[0]):
         acc += Ca[j] * x[j]
     return acc
+
+
+@njit(cache=True, fastmath=False)
+def open_loop(Ad, Bd, Hd, x0, u, zeta_m, X):
+    """Step the plant from ``x0`` under given inputs: ``X[0] = x0``, ``X[k+1] = Ad X[k] +
+    Bd u[k] + Hd zeta[k]`` for k < n = len(u). u (n,) [-], zeta_m (n,) [m], X (n + 1, 7).
+
+    The same arithmetic as the simulator node's loop (:func:`plant_step`), so replaying the
+    commands a plant applied reproduces its states to the last bit.
+    """
+    X[0, :] = x0
+    for k in range(u.shape[0]):
+        plant_step(Ad, Bd, Hd, X[k], u[k], zeta_m[k], X[k + 1])
 
 
 def warm_up() -> None:

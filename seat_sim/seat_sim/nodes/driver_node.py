@@ -35,7 +35,8 @@ from seat_sim.hardware.protocol import (CMD_PASSIVE, Command, CommandMode, Fault
                                         FrameType, SequenceTracker, SeqEvent, Status, pack)
 from seat_sim.hardware.transport import (DEFAULT_PORT, SerialTransport, TransportError,
                                          UdpTransport)
-from seat_sim.interfaces import (COMMAND_TIMEOUT_S, CONTROL_SUB, FRAME_BODY, FRAME_SEAT,
+from seat_sim.interfaces import (APPLIED_FRESH, APPLIED_HELD, APPLIED_PASSIVE,
+                                 COMMAND_TIMEOUT_S, CONTROL_SUB, FRAME_BODY, FRAME_SEAT,
                                  RECORDED_PUB, STATE_JOINTS, TOPICS)
 from seat_sim.params import TABLE1
 from seat_sim.paramspec import RT_PARAMS, ParamSpec
@@ -144,6 +145,10 @@ class DriverNode(Node):
         self.pub_tyre = None          # created once the device says it sends the plant state
         self.pub_floor = self.create_publisher(Imu, TOPICS.floor_imu, qos_profile(RECORDED_PUB))
         self.pub_stroke = None        # publish_raw, or created when the device has no state
+        self.pub_applied = self.create_publisher(Vector3Stamped, TOPICS.applied,
+                                                 qos_profile(RECORDED_PUB))
+        self.applied_msg = Vector3Stamped()
+        self.applied_msg.header.frame_id = cfg["frame_id"]
         if cfg["publish_raw"]:
             self.pub_stroke = self.create_publisher(JointState, TOPICS.stroke,
                                                     qos_profile(RECORDED_PUB))
@@ -412,6 +417,8 @@ class DriverNode(Node):
         elif k > self._k + 1:
             c["sample_gaps"] += k - self._k - 1
         self._publish(k, m)
+        if k - 1 >= self._k_first:
+            self._publish_applied(k - 1, m)
         self.last_meas = now
         self._device_flags(m.flags, m.faults)
         if m.flags & Flag.LOST_CONTACT:
@@ -433,6 +440,28 @@ class DriverNode(Node):
         if self.max_steps and k >= self.max_steps:
             self.get_logger().info(f"drive complete: sample {k}")
             self._done = True
+
+    def _publish_applied(self, j: int, m) -> None:
+        """/seat/applied for step j -> j+1 (stamp of sample j): the u the device reports it
+        applied over that step (``applied_u``), and why: passive when the device says so
+        (its watchdog, or a passive command), else fresh when the newest command this node
+        sent answers sample j, else held. The age is j minus that command's sample."""
+        msg = self.applied_msg
+        sec, nsec = divmod(self._stamp0_ns + j * self.dt_ns, 1_000_000_000)
+        msg.header.stamp.sec = sec
+        msg.header.stamp.nanosec = nsec
+        ref = self._last_ref
+        if m.flags & (Flag.WATCHDOG | Flag.COMMANDED_PASSIVE) or not m.flags & Flag.ACTIVE:
+            why = APPLIED_PASSIVE
+        elif ref >= j:
+            why = APPLIED_FRESH
+        else:
+            why = APPLIED_HELD
+        v = msg.vector
+        v.x = float(why)
+        v.y = float(max(j - ref, 0) if ref >= self._k_first else -1)
+        v.z = float(m.applied_u)
+        self.pub_applied.publish(msg)
 
     def _publish(self, k: int, m) -> None:
         """Sample k: the measurements first, /seat/state last, all with the same stamp (the

@@ -2,7 +2,8 @@
 real time, on a dedicated thread that sleeps to absolute deadlines (as ros2_control does).
 
 Subscribes: /road/profile (road chunks), /seat/actuator_cmd (u in [-1, 1]).
-Publishes:  /seat/imu, /seat/state, /bus/tyre_force, /diagnostics. See docs/interfaces.md.
+Publishes:  /seat/imu, /seat/state, /bus/tyre_force, /bus/floor_imu, /seat/applied (the
+            command applied at every step, and why), /diagnostics. See docs/interfaces.md.
 
 Step k -> k+1 applies the command whose stamp equals the stamp of state k (fresh), else holds
 the last one (a *missed* step); after ``command_timeout_s`` without a fresh command it applies
@@ -25,8 +26,10 @@ from trajectory_msgs.msg import JointTrajectory
 
 from seat_sim.deadline import wait_for_deadline
 from seat_sim.discrete import discretize
-from seat_sim.interfaces import (COMMAND_TIMEOUT_S, CONTROL_SUB, FRAME_SEAT, RECORDED_PUB,
-                                 ROAD_QOS, STATE_JOINTS, TOPICS)
+from seat_sim.interfaces import (APPLIED_CONFLICT, APPLIED_FRESH, APPLIED_HELD,
+                                 APPLIED_PASSIVE, APPLIED_REFUSED, COMMAND_TIMEOUT_S,
+                                 CONTROL_SUB, FRAME_SEAT, RECORDED_PUB, ROAD_QOS, STATE_JOINTS,
+                                 TOPICS)
 from seat_sim.kernels import plant_step, seat_acceleration, warm_up
 from seat_sim.model import FA, Z1, Z1D, Z2, Z2D, Z3, Z3D, equilibrium_state
 from seat_sim.params import GRAVITY_M_S2, BusSeatParams
@@ -94,6 +97,7 @@ class SimNode(Node):
         self.pub_state = self.create_publisher(JointState, TOPICS.state, q)
         self.pub_tyre = self.create_publisher(WrenchStamped, TOPICS.tyre, q)
         self.pub_floor = self.create_publisher(Imu, TOPICS.floor_imu, q)
+        self.pub_applied = self.create_publisher(Vector3Stamped, TOPICS.applied, q)
         self.diag = Diagnostics(self)
         # commands are taken by the loop thread itself at each deadline (see polling.py)
         self.cmd_sub = PolledSubscription(self, Vector3Stamped, TOPICS.command,
@@ -125,6 +129,9 @@ class SimNode(Node):
         self.imu_msg = self._make_imu_msg()
         self.floor_msg = self._make_imu_msg()
         self.floor_msg.header.frame_id = "bus_body"
+        self.applied_msg = Vector3Stamped()
+        self.applied_msg.header.frame_id = cfg["frame_id"]
+        self.n_refused = 0         # commands refused so far (NaN, foreign stamp, wrong frame)
         self.tyre_msg = WrenchStamped()
         self.tyre_msg.header.frame_id = "wheel"
         self.rng = np.random.default_rng(cfg["noise_seed"])
@@ -188,6 +195,7 @@ class SimNode(Node):
         c["cmd_received"] += 1
         if msg.header.frame_id != self.cfg["frame_id"]:
             c["cmd_frame"] += 1     # not a command for this seat's frame
+            self.n_refused += 1
             return
         s = msg.header.stamp
         rel = s.sec * 1_000_000_000 + s.nanosec - self._stamp0_ns
@@ -195,6 +203,7 @@ class SimNode(Node):
         k = self._k
         if rem != 0 or j < 0 or j > k or k - j >= _LAT_RING:
             c["cmd_foreign"] += 1   # not computed from a state this plant published
+            self.n_refused += 1
             return
         if j <= self._cmd[0]:
             c["cmd_late"] += 1      # older than the one we hold (reordered / duplicate)
@@ -202,6 +211,7 @@ class SimNode(Node):
         u = msg.vector.z
         if not math.isfinite(u):
             c["cmd_nan"] += 1
+            self.n_refused += 1
             return
         if u > 1.0 or u < -1.0:
             c["cmd_clamped"] += 1
@@ -276,6 +286,8 @@ class SimNode(Node):
         dt_ns = self.dt_ns
         c = self.counters
         u_held = 0.0
+        refused_seen = 0
+        publish_applied = self._publish_applied
         grace_s = self.cfg["command_grace_s"]
         waiter = SubscriptionWaiter(self, [self.cmd_sub])
         self._stamp0_ns = self.get_clock().now().nanoseconds
@@ -297,9 +309,12 @@ class SimNode(Node):
                 self._take_commands()
             for _ in range(n_steps):
                 j, u = self._cmd
+                refused = self.n_refused != refused_seen
+                refused_seen = self.n_refused
                 if j == k:                       # fresh: computed from state k
                     u_held = u
                     self.fail_passive = False
+                    why = APPLIED_FRESH
                 else:
                     c["missed_steps"] += 1
                     if k - j >= self.timeout_steps:   # stale (or never received): passive
@@ -309,11 +324,18 @@ class SimNode(Node):
                             self._report_fail_passive(k - j if j >= 0 else k)
                         u_held = 0.0
                         c["fail_passive_steps"] += 1
+                        why = APPLIED_PASSIVE
                     elif j >= 0:                 # hold the last command
                         u_held = u
+                        why = APPLIED_REFUSED if refused else APPLIED_HELD
+                    else:                        # nothing received yet: u = 0
+                        why = APPLIED_PASSIVE
                 if self.cmd_conflict:
                     u_held = 0.0
                     c["conflict_steps"] += 1
+                    why = APPLIED_CONFLICT
+                # the plant's own record of what it applies over step k -> k+1
+                publish_applied(k, u_held, why, k - j if j >= 0 else -1)
                 if k > self.road_hi:
                     c["road_late"] += 1
                     zeta = self.road[self.road_hi % _ROAD_RING] if self.road_hi >= 0 else 0.0
@@ -371,11 +393,21 @@ class SimNode(Node):
         self.pub_tyre.publish(ty)
         self._pub_wall[k % _LAT_RING] = time.time_ns()   # latency is measured from here
         self.pub_state.publish(st)
-        if self.params.static_tyre_force_n + tyre_dyn <= 0.0:
-            self.counters["lost_contact_steps"] += 1
         self.counters["published"] += 1
         if self.params.static_tyre_force_n + tyre_dyn <= 0.0:
             self.counters["lost_contact_steps"] += 1
+
+    def _publish_applied(self, k: int, u: float, why: int, age_steps: int) -> None:
+        """/seat/applied for step k -> k+1: stamp of state k, u [-], reason code, age [steps]."""
+        m = self.applied_msg
+        sec, nsec = divmod(self._stamp0_ns + k * self.dt_ns, 1_000_000_000)
+        m.header.stamp.sec = sec
+        m.header.stamp.nanosec = nsec
+        v = m.vector
+        v.x = float(why)
+        v.y = float(age_steps)
+        v.z = u
+        self.pub_applied.publish(m)
 
     def _report_fail_passive(self, age_steps: int) -> None:
         self.diag.publish(

@@ -62,6 +62,11 @@ def summarize_run(run_dir: Path, opt=None, offline: bool = True, estimator: str 
     sim = d.last_diagnostic("seat_sim") or d.last_diagnostic("seat_driver")
     if sim:
         out["sim"] = sim["values"]
+    if len(d.applied_why):
+        from .analysis.resim import applied_counts
+        out["applied"] = applied_counts(d)
+        if opt is not None and opt.plant == "sim" and not getattr(opt, "compose", False):
+            out["resim_rel_error"] = _resim_error(run_dir, d)
     if offline and opt is not None and not opt.road_csv:
         sc = Scenario(road_class=opt.road, speed_kmh=opt.speed_kmh, distance_m=None,
                       duration_s=len(a) / 1000.0, seed=opt.seed, controller=opt.controller)
@@ -81,6 +86,19 @@ def summarize_run(run_dir: Path, opt=None, offline: bool = True, estimator: str 
                               "fa_max_abs": r.summary["fa_max_abs"],
                               "comfort": r.summary["comfort"]}
     return out
+
+
+def _resim_error(run_dir: Path, d) -> float | None:
+    """Worst relative error of the states re-simulated from the plant's record (None if the
+    record cannot be replayed, e.g. a road with gaps)."""
+    from .analysis.resim import plant_from_run, resimulate, road_from_bag
+    from .errors import BagError
+    try:
+        zeta = road_from_bag(Path(run_dir) / "graph" if (Path(run_dir) / "graph").is_dir()
+                             else run_dir)
+        return resimulate(d, zeta, plant_from_run(run_dir)).max_rel_error
+    except (BagError, ValueError):
+        return None
 
 
 def _f(v, fmt="{:.4f}"):
@@ -109,6 +127,16 @@ def print_summary(s: dict) -> None:
     r = s["rates_hz"]
     print(f"  rates: imu {_f(r['imu'], '{:.1f}')} Hz, state {_f(r['state'], '{:.1f}')} Hz, "
           f"command {_f(r['command'], '{:.1f}')} Hz")
+    ap = s.get("applied")
+    if ap and ap["steps"]:
+        n = ap["steps"]
+        print(f"  applied (plant's record): fresh {ap['fresh']}, held {ap['held']}, passive "
+              f"{ap['passive']}, refused {ap['refused']}, conflict {ap['conflict']} of {n} "
+              f"steps; held fraction {100 * (n - ap['fresh']) / n:.2f} %, longest non-fresh "
+              f"run {ap['longest_non_fresh']} steps")
+    if s.get("resim_rel_error") is not None:
+        print(f"  physics re-simulated from the record: max relative error "
+              f"{s['resim_rel_error']:.1e}")
     sim = s.get("sim")
     if sim:
         keys = ("steps", "missed_steps", "fail_passive_steps", "overruns", "latency_p50_ms",

@@ -191,7 +191,8 @@ def _joint_state(w: Walker) -> Layout:
 
 def _vector3_stamped(w: Walker) -> Layout:
     frame = w.header()
-    w.skip(8, 2)                      # vector.x, .y
+    w.scalar("x", "f", 8)
+    w.scalar("y", "f", 8)
     w.scalar("z", "f", 8)
     return w.layout(frame)
 

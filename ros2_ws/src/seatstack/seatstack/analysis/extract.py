@@ -65,7 +65,9 @@ class RunData:
     tyre_dyn : (m,) dynamic tyre force from the state's wheel effort [N];
     tyre_stamp_ns, tyre_force_n : the /bus/tyre_force topic, stamp [ns] and force.z [N];
     cmd_stamp_ns, cmd_log_ns, cmd_publish_ns, u : commands (stamp = stamp of the state they
-    answer); state_stamp_ns, state_log_ns, state_publish_ns : the states' stamps, receive and
+    answer); applied_stamp_ns, applied_u, applied_why, applied_age : the plant's own record
+    (/seat/applied) of the command applied over each step k -> k+1: stamp of state k [ns], u
+    [-], reason code (seat_sim.interfaces.APPLIED_REASONS) and age of the command [steps]; state_stamp_ns, state_log_ns, state_publish_ns : the states' stamps, receive and
     send times [ns]; metrics : {name: (t [s], value)} as logged live; metrics_source : the bag
     they came from; diagnostics : list of (log time [ns], status dict); roles : role -> topic
     used; notes : what was missing or skipped, one sentence each.
@@ -92,6 +94,10 @@ class RunData:
     cmd_log_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     cmd_publish_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     u: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    applied_stamp_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    applied_u: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    applied_why: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    applied_age: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     metrics: dict = field(default_factory=dict)
     metrics_source: str = ""
     diagnostics: list = field(default_factory=list)
@@ -221,7 +227,8 @@ def _load_fast(reader: BagReader, d: RunData, roles: dict, progress) -> None:
     want = {}
     by_topic = {}
     for role, topic in roles.items():
-        if topic in d.topics and (role in ("imu", "state", "command", "tyre", "diagnostics")
+        if topic in d.topics and (role in ("imu", "state", "command", "applied", "tyre",
+                                                           "diagnostics")
                                   or role in METRIC_ROLES):
             want[topic] = d.topics[topic]
             by_topic[topic] = role
@@ -256,6 +263,9 @@ def _load_fast(reader: BagReader, d: RunData, roles: dict, progress) -> None:
         td = get["command"]
         c_ns, d.u = stamps(td), td.columns["z"]
         d.cmd_log_ns, d.cmd_publish_ns = td.log_ns, td.publish_ns
+    if "applied" in get and get["applied"].count:
+        td = get["applied"]
+        _set_applied(d, stamps(td), td.columns["z"], td.columns["x"], td.columns["y"])
     if "tyre" in get and get["tyre"].count:
         td = get["tyre"]
         d.tyre_stamp_ns, d.tyre_force_n = stamps(td), td.columns["fz"]
@@ -277,6 +287,7 @@ def _load_rclpy(reader: BagReader, d: RunData, roles: dict, progress) -> None:
     by_topic = {t: r for r, t in roles.items()}
     imu_t, acc, st_ns, st_log, st_pub, xs, tyre, c_ns, c_log, c_pub, us = ([] for _ in range(11))
     imu_log, imu_pub, ty_ns, ty_f = [], [], [], []
+    ap = ([], [], [], [])
     frames: list[str] = []
     metrics: dict[str, tuple[list, list]] = {}
     classes = {t: _msg_class(ty) for t, ty in d.topics.items() if t in by_topic}
@@ -306,6 +317,10 @@ def _load_rclpy(reader: BagReader, d: RunData, roles: dict, progress) -> None:
             c_log.append(m.log_time_ns)
             c_pub.append(m.publish_time_ns)
             us.append(msg.vector.z)
+        elif role == "applied":
+            for lst, v in zip(ap, (_ns(msg.header.stamp), msg.vector.z, msg.vector.x,
+                                   msg.vector.y)):
+                lst.append(v)
         elif role == "tyre":
             ty_ns.append(_ns(msg.header.stamp))
             ty_f.append(msg.wrench.force.z)
@@ -327,4 +342,15 @@ def _load_rclpy(reader: BagReader, d: RunData, roles: dict, progress) -> None:
     d.cmd_log_ns = np.array(c_log, dtype=np.int64)
     d.cmd_publish_ns = np.array(c_pub, dtype=np.int64)
     d.u = np.array(us, dtype=float)
+    _set_applied(d, np.array(ap[0], dtype=np.int64), np.array(ap[1], dtype=float),
+                 np.array(ap[2], dtype=float), np.array(ap[3], dtype=float))
     _finish(d, imu_t, acc, st_ns, xs, c_ns, metrics)
+
+
+def _set_applied(d: RunData, stamp_ns, u, why, age) -> None:
+    """The applied-command record, sorted by stamp (the recorder may interleave)."""
+    order = np.argsort(stamp_ns, kind="stable")
+    d.applied_stamp_ns = np.asarray(stamp_ns, dtype=np.int64)[order]
+    d.applied_u = np.asarray(u, dtype=float)[order]
+    d.applied_why = np.rint(np.asarray(why, dtype=float)[order]).astype(np.int64)
+    d.applied_age = np.rint(np.asarray(age, dtype=float)[order]).astype(np.int64)
