@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["Topics", "TOPICS", "QosSpec", "CONTROL_PUB", "CONTROL_SUB", "RECORDED_PUB", "RECORDED_SUB",
+__all__ = ["Topics", "TOPICS", "QosSpec", "CONTROL_PUB", "CONTROL_SUB", "LOCKSTEP_SUB",
+           "CLOCK_QOS", "RECORDED_PUB", "RECORDED_SUB",
            "ROAD_QOS", "FRAME_SEAT", "FRAME_BODY", "COMMAND_TIMEOUT_S", "STATE_JOINTS",
            "RECORDED_TOPICS", "APPLIED_FRESH", "APPLIED_HELD", "APPLIED_PASSIVE",
            "APPLIED_REFUSED", "APPLIED_CONFLICT", "APPLIED_INACTIVE", "APPLIED_REASONS"]
@@ -94,6 +95,10 @@ class QosSpec:
 
 CONTROL_PUB = QosSpec("reliable", "volatile", 10)
 CONTROL_SUB = QosSpec("best_effort", "volatile", 1)
+#: Control-path subscribers in lockstep (the plant waits for every answer): no sample lost.
+LOCKSTEP_SUB = QosSpec("reliable", "volatile", 1)
+#: /clock in lockstep, as ROS 2 simulators offer it (rclpy's time source subscribes with it).
+CLOCK_QOS = QosSpec("best_effort", "volatile", 1)
 RECORDED_PUB = QosSpec("reliable", "volatile", 1000)  # 1 s of history: recorder lag
 #: Subscribers that must see every sample (monitor, recorder): reliable with a deep queue.
 RECORDED_SUB = QosSpec("reliable", "volatile", 2000)

@@ -105,7 +105,10 @@ PLANT_PARAMS = tuple(
 RT_PARAMS = (
     ParamSpec("rt_priority", 0, "SCHED_FIFO priority of the loop thread (0 = off)", "", 0, 99),
     ParamSpec("cpu_affinity", -1, "CPU core to pin the loop thread to (-1 = off)", "", -1, 1023),
-    ParamSpec("lock_memory", False, "mlockall(MCL_CURRENT|MCL_FUTURE) at start-up"),
+    ParamSpec("lock_memory", False, "mlockall(MCL_CURRENT|MCL_FUTURE|MCL_ONFAULT) at start-up: "
+              "pages stay resident once touched"),
+    ParamSpec("nice", 0, "nice value of the whole process at start-up (0 = unchanged; the "
+              "real-time profile gives the nodes around the loop +10)", "", -20, 19),
     ParamSpec("freeze_gc", True, "gc.freeze() after start-up and disable gc in the loop"),
     ParamSpec("rt_middleware_priority", 0,
               "SCHED_FIFO priority of this process's middleware threads (Fast DDS threads named "

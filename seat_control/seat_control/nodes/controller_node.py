@@ -25,7 +25,8 @@ from seat_control.lqr import PAPER_WEIGHTS, BrysonWeights
 from seat_sim.interfaces import (CONTROL_PUB, CONTROL_SUB, FRAME_SEAT, STATE_JOINTS, TOPICS,
                                  QosSpec)
 from seat_sim.nodes.common import (ERROR, OK, WARN, Diagnostics, StartupError,
-                                   apply_rt_params, declare_params, qos_profile, run_node)
+                                   apply_rt_params, declare_params, flush_publishers,
+                                   qos_profile, run_node)
 from seat_sim.nodes.polling import PolledSubscription, SubscriptionWaiter
 from seat_sim.params import GRAVITY_M_S2, BusSeatParams
 from seat_sim.paramspec import PLANT_PARAMS, RT_PARAMS, ParamSpec
@@ -64,6 +65,9 @@ CONTROLLER_PARAMS = (
               choices=("none", "kalman")),
     ParamSpec("kalman_design_speed_kmh", 80.0, "speed the Kalman filter is designed for",
               "km/h", lo=0.0, lo_open=True, hi=300.0),
+    ParamSpec("lockstep", False,
+              "the plant runs in lockstep (seatstack run --lockstep) and waits for every "
+              "answer: subscribe to the plant's samples reliably, so none is lost"),
     ParamSpec("kalman_force_sensor", False,
               "also measure the actuator force F_a (effort[0] of seat/state: the simulator's "
               "F_a, a real seat's load cell or drive current)"),
@@ -102,9 +106,8 @@ class ControllerNode(Node):
         self.diag = Diagnostics(self)
         # the loop thread waits on the state subscription itself (see seat_sim polling.py):
         # one wake-up per state, no executor dispatch on the 1 kHz path
-        self.state_sub = PolledSubscription(
-            self, JointState, TOPICS.state,
-            qos_profile(KALMAN_SUB if self.cfg["estimator"] == "kalman" else CONTROL_SUB))
+        self.state_sub = PolledSubscription(self, JointState, TOPICS.state,
+                                            qos_profile(self._sample_qos()))
         self.cmd = Vector3Stamped()
         self.cmd.header.frame_id = self.cfg["frame_id"]
         self.x = np.zeros(7)
@@ -125,6 +128,14 @@ class ControllerNode(Node):
         self.get_logger().info(f"controller {self.law.name}: K = "
                                f"{np.array2string(self.K, precision=4)}")
 
+    def _sample_qos(self) -> QosSpec:
+        """QoS of the sample subscriptions: with the estimator every sample matters (deep);
+        in lockstep none may be lost (reliable)."""
+        base = KALMAN_SUB if self.cfg["estimator"] == "kalman" else CONTROL_SUB
+        if self.cfg["lockstep"]:
+            return QosSpec("reliable", base.durability, base.depth)
+        return base
+
     def on_spin_start(self) -> None:
         self._thread.start()
 
@@ -133,6 +144,7 @@ class ControllerNode(Node):
         if self._thread.is_alive():
             self._thread.join(timeout=1.0)
         self.state_sub.destroy()
+        flush_publishers([self.pub], timeout_s=5.0)   # the last commands reach the recorder
 
     def _loop(self) -> None:
         applied = self._rt_applied + apply_rt_params(self, self.cfg, threading.get_native_id(),
@@ -186,11 +198,12 @@ class ControllerNode(Node):
             "x_pred": np.ascontiguousarray(kd.initial_estimate(), dtype=float),
             "x_filt": np.zeros(kd.A.shape[0]), "y": np.zeros(kd.C.shape[0]),
             "step": kf_step, "update": kf_update, "predict": kf_predict,
-            "seat": PolledSubscription(self, Imu, TOPICS.imu, qos_profile(KALMAN_SUB)),
-            "floor": PolledSubscription(self, Imu, TOPICS.floor_imu, qos_profile(KALMAN_SUB)),
+            "seat": PolledSubscription(self, Imu, TOPICS.imu, qos_profile(self._sample_qos())),
+            "floor": PolledSubscription(self, Imu, TOPICS.floor_imu,
+                                        qos_profile(self._sample_qos())),
             # a real seat's driver: no absolute positions in /seat/state, a stroke sensor
             "stroke": PolledSubscription(self, JointState, TOPICS.stroke,
-                                         qos_profile(KALMAN_SUB)),
+                                         qos_profile(self._sample_qos())),
             "seat_by_stamp": {}, "floor_by_stamp": {}, "stroke_by_stamp": {},
         }
         kf_step(kf["A"], kf["B"], kf["C"], kf["M"], kf["K"], kf["x_pred"].copy(), kf["y"],
@@ -342,7 +355,10 @@ class ControllerNode(Node):
             self.get_logger().info("state input resumed")
 
     def _watchdog(self) -> None:
-        if self.last_state_mono == 0.0:
+        # lockstep: the plant pauses on the wall clock whenever it waits (for the road, for
+        # its readers); a wall-clock silence is no fault there, and the u = 0 sent here,
+        # stamped with the last state, would replace the real answer in the plant's queue
+        if self.last_state_mono == 0.0 or self.cfg["lockstep"]:
             return
         age = time.monotonic() - self.last_state_mono
         if age > self.cfg["state_timeout_s"] and not self.stale:

@@ -22,7 +22,8 @@ from seat_sim.interfaces import QosSpec
 from seat_sim.paramspec import ParamSpec, ParamSpecError, validate_value
 
 __all__ = ["qos_profile", "declare_params", "check_unknown_overrides", "param_values",
-           "Diagnostics", "apply_rt_settings", "apply_rt_params", "middleware_threads",
+           "Diagnostics", "apply_rt_settings", "apply_rt_params", "middleware_threads", "rt_permission",
+           "flush_publishers",
            "run_node", "StartupError", "OK", "WARN", "ERROR", "reject_invalid", "run_nodes"]
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
@@ -142,6 +143,7 @@ class Diagnostics:
         from seat_sim.interfaces import RECORDED_PUB
         self._node = node
         self._pub = node.create_publisher(DiagnosticArray, topic, qos_profile(RECORDED_PUB))
+        self.publisher = self._pub
         self._hw = hardware_id or node.get_fully_qualified_name()
 
     def publish(self, level: int, message: str, values: dict[str, object],
@@ -167,33 +169,77 @@ def _fmt(v) -> str:
     return str(v)
 
 
+#: mlockall flags: MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT. ONFAULT locks each page when it is
+#: first touched instead of faulting in every mapped page at once: without it each 1 kHz
+#: process held ~700 MB resident (all of LLVM, numpy, scipy and every thread's 8 MB stack,
+#: mapped but never used); with it the loop's pages, touched during warm-up, stay locked and
+#: the RSS is what the process really uses (docs/performance.md).
+MCL_FLAGS = 1 | 2 | 4
+_MCL_FALLBACK = 1 | 2   # kernels before 4.4 refuse MCL_ONFAULT with EINVAL
+
+
+def rt_permission(priority: int = 99) -> tuple[bool, str]:
+    """May this process use SCHED_FIFO at ``priority``? ``(yes, why)`` -- root, CAP_SYS_NICE,
+    or an RLIMIT_RTPRIO that covers the priority. No side effects."""
+    import resource
+    if os.geteuid() == 0:
+        return True, "root"
+    try:
+        with open("/proc/self/status") as fh:
+            cap = next((int(line.split()[1], 16) for line in fh if line.startswith("CapEff:")),
+                       0)
+        if cap & (1 << 23):              # CAP_SYS_NICE
+            return True, "CAP_SYS_NICE"
+    except OSError:
+        pass
+    soft, _hard = resource.getrlimit(resource.RLIMIT_RTPRIO)
+    if soft == resource.RLIM_INFINITY or soft >= priority:
+        return True, f"RLIMIT_RTPRIO {soft}"
+    return False, f"not root, no CAP_SYS_NICE, RLIMIT_RTPRIO {soft} < {priority}"
+
+
 def apply_rt_settings(node: Node, rt_priority: int, cpu_affinity: int, lock_memory: bool,
                       thread_native_id: int | None = None, *, middleware_priority: int = 0,
-                      executor_priority: int = 0) -> list[str]:
-    """Apply SCHED_FIFO / affinity / mlockall when permitted; warn (not fail) otherwise.
+                      executor_priority: int = 0, nice: int = 0) -> list[str]:
+    """Apply SCHED_FIFO / affinity / mlockall / nice when permitted; warn (not fail) otherwise.
 
     ``rt_priority`` and ``cpu_affinity`` apply to the calling (loop) thread, ``lock_memory``
-    to the process. ``middleware_priority`` puts the process's middleware threads (see
+    (:data:`MCL_FLAGS`) and ``nice`` to the process (every thread it has now; later threads
+    inherit it). ``middleware_priority`` puts the process's middleware threads (see
     :func:`middleware_threads`) under SCHED_FIFO, ``executor_priority`` its main thread; both
-    stay unpinned, so they run on whichever core is free. Returns the settings that took effect.
+    stay unpinned, so they run on whichever core is free. Returns the settings that took
+    effect; whatever could not be applied is reported in one WARN line, and the node runs on.
     """
-    done = []
-    log = node.get_logger()
+    done: list[str] = []
+    failed: list[str] = []
     if cpu_affinity >= 0:
         try:
             os.sched_setaffinity(0, {cpu_affinity})
             done.append(f"affinity=cpu{cpu_affinity}")
         except (OSError, ValueError) as exc:
-            log.warning(f"cpu_affinity {cpu_affinity} not applied: {exc}")
+            failed.append(f"cpu_affinity {cpu_affinity} ({exc})")
     if lock_memory:
         try:
             import ctypes
             libc = ctypes.CDLL("libc.so.6", use_errno=True)
-            if libc.mlockall(3) != 0:  # MCL_CURRENT | MCL_FUTURE
-                raise OSError(ctypes.get_errno(), os.strerror(ctypes.get_errno()))
-            done.append("mlockall")
+            flags = MCL_FLAGS
+            rc = libc.mlockall(flags)
+            if rc != 0 and ctypes.get_errno() == 22:     # EINVAL: no MCL_ONFAULT here
+                flags = _MCL_FALLBACK
+                rc = libc.mlockall(flags)
+            if rc != 0:
+                err = ctypes.get_errno()
+                raise OSError(err, os.strerror(err))
+            done.append("mlockall" + ("(onfault)" if flags & 4 else ""))
         except OSError as exc:
-            log.warning(f"lock_memory not applied (mlockall failed: {exc})")
+            failed.append(f"lock_memory (mlockall: {exc.strerror or exc})")
+    if nice:
+        try:
+            for tid in _threads():
+                os.setpriority(os.PRIO_PROCESS, tid, nice)
+            done.append(f"nice={nice}")
+        except OSError as exc:
+            failed.append(f"nice {nice} ({exc.strerror or exc})")
     jobs = [("rt_priority", rt_priority, [thread_native_id or 0], "SCHED_FIFO:{p}"),
             ("rt_middleware_priority", middleware_priority, middleware_threads(),
              "middleware SCHED_FIFO:{p} ({n} threads)"),
@@ -202,33 +248,66 @@ def apply_rt_settings(node: Node, rt_priority: int, cpu_affinity: int, lock_memo
         if prio <= 0:
             continue
         if not tids:
-            log.warning(f"{name} {prio} not applied: no middleware threads named dds.* in this "
-                        "process (another RMW?)")
+            failed.append(f"{name} {prio} (no middleware threads named dds.*: another RMW?)")
             continue
         try:
             for tid in tids:
                 os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(prio))
             done.append(label.format(p=prio, n=len(tids)))
         except OSError as exc:
-            log.warning(f"{name} {prio} not applied (SCHED_FIFO refused: {exc}); "
-                        "running with normal scheduling")
+            failed.append(f"{name} {prio} (SCHED_FIFO: {exc.strerror or exc})")
+    if failed:
+        ok, why = rt_permission(max(rt_priority, middleware_priority, executor_priority, 1))
+        node.get_logger().warning(
+            "real-time settings not applied: " + "; ".join(failed)
+            + ("" if ok else f" -- {why}") + "; running with normal scheduling")
     return done
+
+
+def _threads() -> list[int]:
+    try:
+        return [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return [os.getpid()]
 
 
 def apply_rt_params(node: Node, cfg: dict, thread_native_id: int | None = None, *,
                     process: bool = True, thread: bool = True) -> list[str]:
     """:func:`apply_rt_settings` with the node's ``RT_PARAMS`` values (seat_sim.paramspec).
 
-    ``process``: the process-wide part (mlockall, middleware and executor priorities);
-    ``thread``: the calling loop thread's (affinity, SCHED_FIFO). mlockall of a few hundred MB
-    takes most of a second, so a node applies the process part before it creates the
-    endpoints that its peers wait for, and the thread part when its loop starts.
+    ``process``: the process-wide part (mlockall, nice, middleware and executor priorities);
+    ``thread``: the calling loop thread's (affinity, SCHED_FIFO). A node applies the process
+    part before it creates the endpoints that its peers wait for, and the thread part when
+    its loop starts.
     """
     return apply_rt_settings(
         node, cfg["rt_priority"] if thread else 0, cfg["cpu_affinity"] if thread else -1,
         cfg["lock_memory"] and process, thread_native_id,
         middleware_priority=cfg["rt_middleware_priority"] if process else 0,
-        executor_priority=cfg["rt_executor_priority"] if process else 0)
+        executor_priority=cfg["rt_executor_priority"] if process else 0,
+        nice=cfg.get("nice", 0) if process else 0)
+
+
+def flush_publishers(publishers, timeout_s: float = 10.0) -> list[str]:
+    """Wait until every reliable reader (the recorder, the monitor) has acknowledged all that
+    ``publishers`` sent, at most ``timeout_s`` [s] in all; return the topics not acknowledged.
+
+    A process that exits with samples still unacknowledged takes them with it: a reader that
+    lagged behind (a loaded machine) never gets the end of the drive. Best-effort readers do
+    not acknowledge and are not waited for.
+    """
+    from rclpy.duration import Duration
+    import time as _time
+    deadline = _time.monotonic() + timeout_s
+    missing = []
+    for pub in publishers:
+        left = max(0.0, deadline - _time.monotonic())
+        try:
+            if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                missing.append(pub.topic_name)
+        except Exception:            # destroyed meanwhile, or the context is gone
+            missing.append(getattr(pub, "topic_name", "?"))
+    return missing
 
 
 def middleware_threads() -> list[int]:

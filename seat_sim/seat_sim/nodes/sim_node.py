@@ -28,8 +28,8 @@ from seat_sim.deadline import wait_for_deadline
 from seat_sim.discrete import discretize
 from seat_sim.interfaces import (APPLIED_CONFLICT, APPLIED_FRESH, APPLIED_HELD,
                                  APPLIED_PASSIVE, APPLIED_REFUSED, COMMAND_TIMEOUT_S,
-                                 CONTROL_SUB, FRAME_SEAT, RECORDED_PUB, ROAD_QOS, STATE_JOINTS,
-                                 TOPICS)
+                                 CLOCK_QOS, CONTROL_SUB, FRAME_SEAT, LOCKSTEP_SUB, RECORDED_PUB, ROAD_QOS,
+                                 STATE_JOINTS, TOPICS)
 from seat_sim.kernels import plant_step, seat_acceleration, warm_up
 from seat_sim.model import FA, Z1, Z1D, Z2, Z2D, Z3, Z3D, equilibrium_state
 from seat_sim.params import GRAVITY_M_S2, BusSeatParams
@@ -37,7 +37,7 @@ from seat_sim.paramspec import PLANT_PARAMS, RT_PARAMS, ParamSpec
 
 from .polling import PolledSubscription, SubscriptionWaiter
 from .common import (ERROR, OK, WARN, Diagnostics, StartupError, apply_rt_params,
-                     declare_params, qos_profile, run_node)
+                     declare_params, flush_publishers, qos_profile, run_node)
 
 __all__ = ["SimNode", "SIM_PARAMS", "main"]
 
@@ -63,6 +63,12 @@ SIM_PARAMS = PLANT_PARAMS + (
     ParamSpec("timing_file", "",
               "write per-step wake times and command latencies to this .npz at the end "
               "(for `seatstack bench`; needs duration_s > 0)"),
+    ParamSpec("lockstep", False,
+              "simulated time: publish /clock and step k -> k+1 as soon as the command "
+              "answering state k has arrived, not on the wall clock (seatstack run --lockstep)"),
+    ParamSpec("lockstep_wait_s", 2.0,
+              "lockstep: wall-clock time to wait for an answer before stepping on without it "
+              "(the command timeout then runs in simulated time)", "s", lo=0.001, hi=60.0),
     ParamSpec("min_subscribers", 1,
               "start stepping only once /seat/state and /seat/imu each have this many "
               "subscribers (the launcher sets 2: controller or monitor, plus the recorder)",
@@ -72,6 +78,9 @@ SIM_PARAMS = PLANT_PARAMS + (
 _ROAD_RING = 1 << 17  # samples of road kept (131 s at 1 kHz)
 _SAMPLE_HISTORY = 2000  # samples each 1 kHz publisher keeps for reliable readers (2 s)
 _LAT_RING = 1 << 14
+#: lockstep: every this many steps the plant waits until its reliable readers have caught up
+#: (well below _SAMPLE_HISTORY, so a starved recorder never loses a sample)
+_LOCKSTEP_FLUSH_STEPS = 250
 
 
 class SimNode(Node):
@@ -100,8 +109,15 @@ class SimNode(Node):
         self.pub_applied = self.create_publisher(Vector3Stamped, TOPICS.applied, q)
         self.diag = Diagnostics(self)
         # commands are taken by the loop thread itself at each deadline (see polling.py)
+        # lockstep: the command subscription is reliable, so no answer is ever lost (the
+        # plant waits for each one); real time: best effort depth 1, never a stale queue
         self.cmd_sub = PolledSubscription(self, Vector3Stamped, TOPICS.command,
-                                          qos_profile(CONTROL_SUB))
+                                          qos_profile(LOCKSTEP_SUB if cfg["lockstep"]
+                                                      else CONTROL_SUB))
+        if cfg["lockstep"]:
+            from rosgraph_msgs.msg import Clock
+            self.pub_clock = self.create_publisher(Clock, "/clock", qos_profile(CLOCK_QOS))
+            self.clock_msg = Clock()
         self.create_subscription(JointTrajectory, TOPICS.road, self._on_road,
                                  qos_profile(ROAD_QOS))
 
@@ -119,7 +135,7 @@ class SimNode(Node):
                              fail_passive_steps=0, fail_passive_events=0, road_late=0,
                              cmd_received=0, cmd_nan=0, cmd_clamped=0, cmd_foreign=0,
                              cmd_late=0, cmd_frame=0, lost_contact_steps=0,
-                             cmd_conflicts=0, conflict_steps=0)
+                             cmd_conflicts=0, conflict_steps=0, lockstep_timeouts=0)
         self.fail_passive = False
         # optional timing record, preallocated (no allocation in the loop)
         n_rec = self.max_steps + 2 if (cfg["timing_file"] and self.max_steps) else 0
@@ -279,23 +295,28 @@ class SimNode(Node):
             gc.collect()
             gc.freeze()
             gc.disable()
-        m = self.model
-        Ad, Bd, Hd, Ca = m.Ad, m.Bd, m.Hd, m.Ca
-        x = equilibrium_state(self.road[0])
-        nxt = np.empty(7)
+        self._x = equilibrium_state(self.road[0])
+        self._nxt = np.empty(7)
+        self._u_held = 0.0
+        self._refused_seen = 0
+        waiter = SubscriptionWaiter(self, [self.cmd_sub])
+        if self.cfg["lockstep"]:
+            self._run_lockstep(waiter)
+        else:
+            self._run_realtime(waiter)
+        self._finish()
+
+    def _run_realtime(self, waiter: SubscriptionWaiter) -> None:
+        """Wall-clock real time: sleep to each absolute deadline, apply what has arrived."""
         dt_ns = self.dt_ns
         c = self.counters
-        u_held = 0.0
-        refused_seen = 0
-        publish_applied = self._publish_applied
         grace_s = self.cfg["command_grace_s"]
-        waiter = SubscriptionWaiter(self, [self.cmd_sub])
         self._stamp0_ns = self.get_clock().now().nanoseconds
         t0 = time.monotonic_ns()
         k = 0
         if self.rec_wake_ns.shape[0]:
             self.rec_wake_ns[0] = t0
-        self._publish(0, x, self.road[0], Ca, t0)
+        self._publish(0, self._x, self.road[0], self.model.Ca, t0)
         while self._running:
             now, n_steps = wait_for_deadline(t0 + (k + 1) * dt_ns, dt_ns)
             if k + 1 < self.rec_wake_ns.shape[0]:
@@ -308,54 +329,123 @@ class SimNode(Node):
                 waiter.wait(grace_s)       # the answer to state k is usually microseconds away
                 self._take_commands()
             for _ in range(n_steps):
-                j, u = self._cmd
-                refused = self.n_refused != refused_seen
-                refused_seen = self.n_refused
-                if j == k:                       # fresh: computed from state k
-                    u_held = u
-                    self.fail_passive = False
-                    why = APPLIED_FRESH
-                else:
-                    c["missed_steps"] += 1
-                    if k - j >= self.timeout_steps:   # stale (or never received): passive
-                        if not self.fail_passive:
-                            self.fail_passive = True
-                            c["fail_passive_events"] += 1
-                            self._report_fail_passive(k - j if j >= 0 else k)
-                        u_held = 0.0
-                        c["fail_passive_steps"] += 1
-                        why = APPLIED_PASSIVE
-                    elif j >= 0:                 # hold the last command
-                        u_held = u
-                        why = APPLIED_REFUSED if refused else APPLIED_HELD
-                    else:                        # nothing received yet: u = 0
-                        why = APPLIED_PASSIVE
-                if self.cmd_conflict:
-                    u_held = 0.0
-                    c["conflict_steps"] += 1
-                    why = APPLIED_CONFLICT
-                # the plant's own record of what it applies over step k -> k+1
-                publish_applied(k, u_held, why, k - j if j >= 0 else -1)
-                if k > self.road_hi:
-                    c["road_late"] += 1
-                    zeta = self.road[self.road_hi % _ROAD_RING] if self.road_hi >= 0 else 0.0
-                else:
-                    zeta = self.road[k % _ROAD_RING]
-                plant_step(Ad, Bd, Hd, x, u_held, zeta, nxt)
-                x, nxt = nxt, x
-                k += 1
-                c["steps"] += 1
-                # every sample is published, also those of an overrun (late, with their own
-                # stamps), so the sensor record stays complete and uniform
-                zeta_k = self.road[min(k, max(self.road_hi, 0)) % _ROAD_RING]
-                self._publish(k, x, zeta_k, Ca, t0 + k * dt_ns)
+                k = self._step(k, t0)
                 if self.max_steps and k >= self.max_steps:
                     break
             if self.max_steps and k >= self.max_steps:
-                self.get_logger().info(f"drive complete: {k} steps; " + ", ".join(
-                    f"{n}={v}" for n, v in self.counters.items()))
+                self._log_complete(k)
                 break
-        self._finish()
+
+    def _run_lockstep(self, waiter: SubscriptionWaiter) -> None:
+        """Simulated time (``lockstep``): the plant owns /clock and steps k -> k+1 as soon as
+        the command answering state k has arrived, however long that takes on the wall clock.
+
+        If no answer comes within ``lockstep_wait_s`` (a dead or stopped controller), the
+        plant steps on without waiting, exactly as the real-time loop would with no command:
+        the last command held, then u = 0 once ``command_timeout_s`` of *simulated* time has
+        passed (a fail-passive event); a fresh command resumes waiting.
+        """
+        c = self.counters
+        wait_s = self.cfg["lockstep_wait_s"]
+        self._stamp0_ns = time.time_ns()
+        t0 = time.monotonic_ns()
+        k = 0
+        silent = False
+        self._publish_clock(0)
+        self._publish(0, self._x, self.road[0], self.model.Ca, t0)
+        while self._running:
+            if k > self.road_hi:                        # the road node is behind: wait
+                deadline = time.monotonic() + wait_s
+                while k > self.road_hi and self._running and time.monotonic() < deadline:
+                    time.sleep(0.0005)
+            self._take_commands()
+            if not silent and self._cmd[0] != k:
+                deadline = time.monotonic() + wait_s
+                while self._cmd[0] != k and self._running:
+                    left = deadline - time.monotonic()
+                    if left <= 0.0:
+                        silent = True
+                        c["lockstep_timeouts"] += 1
+                        break
+                    waiter.wait(min(left, 0.1))
+                    self._take_commands()
+            elif silent and self._cmd[0] == k:
+                silent = False
+            if not self._running:
+                break
+            k = self._step(k, t0)
+            self._publish_clock(k)
+            if k % _LOCKSTEP_FLUSH_STEPS == 0:
+                # flow control: running faster than real time, a lagging recorder must not
+                # fall more than the publishers' history behind (samples would be lost)
+                flush_publishers(self._sample_pubs(), timeout_s=wait_s)
+            if self.max_steps and k >= self.max_steps:
+                self._log_complete(k)
+                break
+
+    def _sample_pubs(self) -> list:
+        return [self.pub_state, self.pub_imu, self.pub_applied, self.pub_floor, self.pub_tyre]
+
+    def _log_complete(self, k: int) -> None:
+        self.get_logger().info(f"drive complete: {k} steps; " + ", ".join(
+            f"{n}={v}" for n, v in self.counters.items()))
+
+    def _step(self, k: int, t0_ns: int) -> int:
+        """Step k -> k+1 with the command the rules select; publish the record and state k+1.
+        Returns k + 1."""
+        c = self.counters
+        j, u = self._cmd
+        refused = self.n_refused != self._refused_seen
+        self._refused_seen = self.n_refused
+        u_held = self._u_held
+        if j == k:                       # fresh: computed from state k
+            u_held = u
+            self.fail_passive = False
+            why = APPLIED_FRESH
+        else:
+            c["missed_steps"] += 1
+            if k - j >= self.timeout_steps:   # stale (or never received): passive
+                if not self.fail_passive:
+                    self.fail_passive = True
+                    c["fail_passive_events"] += 1
+                    self._report_fail_passive(k - j if j >= 0 else k)
+                u_held = 0.0
+                c["fail_passive_steps"] += 1
+                why = APPLIED_PASSIVE
+            elif j >= 0:                 # hold the last command
+                u_held = u
+                why = APPLIED_REFUSED if refused else APPLIED_HELD
+            else:                        # nothing received yet: u = 0
+                why = APPLIED_PASSIVE
+        if self.cmd_conflict:
+            u_held = 0.0
+            c["conflict_steps"] += 1
+            why = APPLIED_CONFLICT
+        self._u_held = u_held
+        # the plant's own record of what it applies over step k -> k+1
+        self._publish_applied(k, u_held, why, k - j if j >= 0 else -1)
+        if k > self.road_hi:
+            c["road_late"] += 1
+            zeta = self.road[self.road_hi % _ROAD_RING] if self.road_hi >= 0 else 0.0
+        else:
+            zeta = self.road[k % _ROAD_RING]
+        m = self.model
+        plant_step(m.Ad, m.Bd, m.Hd, self._x, u_held, zeta, self._nxt)
+        self._x, self._nxt = self._nxt, self._x
+        k += 1
+        c["steps"] += 1
+        # every sample is published, also those of an overrun (late, with their own stamps),
+        # so the sensor record stays complete and uniform
+        zeta_k = self.road[min(k, max(self.road_hi, 0)) % _ROAD_RING]
+        self._publish(k, self._x, zeta_k, m.Ca, t0_ns + k * self.dt_ns)
+        return k
+
+    def _publish_clock(self, k: int) -> None:
+        """/clock = the stamp of state k (lockstep: the plant owns simulated time)."""
+        clk = self.clock_msg
+        clk.clock.sec, clk.clock.nanosec = divmod(self._stamp0_ns + k * self.dt_ns,
+                                                  1_000_000_000)
+        self.pub_clock.publish(clk)
 
     def _publish(self, k: int, x: np.ndarray, zeta: float, Ca, t_mono_ns: int) -> None:
         self._k = k
@@ -449,6 +539,11 @@ class SimNode(Node):
                      **{k: v for k, v in self.counters.items()})
         try:
             self._publish_diagnostics()
+            # the recorder may lag behind: the drive's end must reach it before we exit
+            late = flush_publishers(self._sample_pubs() + [self.diag.publisher])
+            if late:
+                self.get_logger().warning("not acknowledged by every reliable reader within "
+                                          f"10 s: {', '.join(late)}")
         except Exception:
             pass
         self.finished = True   # run_node stops spinning and shuts down cleanly

@@ -16,10 +16,12 @@ def add_parser(p) -> None:
     p.add_argument("--duration", type=float, default=30.0, help="seconds per graph [30]")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--compose", action="store_true", help="our graph in one process")
-    p.add_argument("--rt", action="store_true",
-                   help="the real-time profile of `seatstack run --rt` for our graph: SCHED_FIFO "
-                        "plant and controller loops on the last CPU, FIFO middleware and "
-                        "executor threads, mlockall")
+    rt = p.add_mutually_exclusive_group()
+    rt.add_argument("--rt", dest="rt", action="store_true", default=True,
+                    help="the real-time profile of `seatstack run` for our graph, on by "
+                         "default where permitted (docs/performance.md)")
+    rt.add_argument("--no-rt", dest="rt", action="store_false",
+                    help="normal scheduling for our graph too")
     p.add_argument("--load", type=int, default=0,
                    help="run N bounded CPU-hog processes beside both graphs (overload test)")
     p.add_argument("--no-baseline", action="store_true", help="skip the naive baseline graph")

@@ -25,6 +25,8 @@ def add_parser(p) -> None:
     p.add_argument("--bag", default=None,
                    help="run directory (must not exist or be empty) [bags/<time>_soak]")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID for the graph")
+    p.add_argument("--no-rt", dest="rt", action="store_false", default=True,
+                   help="normal scheduling (default: the real-time profile where permitted)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress display")
 
@@ -37,7 +39,7 @@ def run(args) -> int:
     opt = SoakOptions(duration_s=args.duration, fault_period_s=args.fault_period,
                       restart_delay_s=args.restart_delay, warmup_s=warmup, road=args.road,
                       speed_kmh=args.speed, seed=args.seed, bag=args.bag,
-                      domain_id=args.domain_id, params=args.params)
+                      domain_id=args.domain_id, params=args.params, rt=args.rt)
     opt.validate()
     progress = None
     if not args.quiet and not args.json and sys.stderr.isatty():

@@ -95,7 +95,8 @@ class RunOptions:
     namespace: str = ""
     plant: str = "sim"                           # "sim" or "driver" (+ hardware emulator)
     estimator: str | None = None                 # "none" | "kalman"; None: params file
-    rt: bool = False                             # the real-time profile (rt_profile)
+    rt: bool = True                              # the real-time profile (rt_profile)
+    lockstep: bool = False                       # simulated time owned by the plant
     extra: dict = field(default_factory=dict)   # {node: {param: value}} from the CLI
 
     def estimator_in(self, params: dict) -> str:
@@ -110,19 +111,32 @@ class RunOptions:
         return 20.0
 
 
+#: nice value of the nodes around the loop in the real-time profile (they must never take a
+#: core from it; they keep up with their work at any priority, their queues are deep)
+ANCILLARY_NICE = 10
+
+
 def rt_profile(plant: str = "sim") -> dict[str, dict[str, object]]:
-    """The real-time settings of ``--rt`` for the 1 kHz pair, ``{node: {param: value}}``.
+    """The real-time profile, on by default (``--no-rt`` turns it off): ``{node: {param:
+    value}}``.
 
     The plant's loop thread (SCHED_FIFO 80) and the controller's (79) share the last CPU; the
     middleware receive threads of both processes (70) and their executor threads (60) run
-    under SCHED_FIFO too, unpinned. Measured in docs/performance.md.
+    under SCHED_FIFO too, unpinned; both lock their memory as it is touched (mlockall with
+    MCL_ONFAULT). The road and the comfort monitor run at nice +10. Where SCHED_FIFO is not
+    permitted each node warns in one line and runs with normal scheduling. Measured in
+    docs/performance.md.
     """
     cpu = max((os.cpu_count() or 1) - 1, 0)
     common = dict(cpu_affinity=cpu, lock_memory=True, rt_middleware_priority=70,
                   rt_executor_priority=60)
     plant_node = "seat_driver" if plant == "driver" else "seat_sim"
-    return {plant_node: dict(rt_priority=80, **common),
-            "lqr_controller": dict(rt_priority=79, **common)}
+    out: dict[str, dict[str, object]] = {plant_node: dict(rt_priority=80, **common),
+                                         "lqr_controller": dict(rt_priority=79, **common),
+                                         "comfort_monitor": dict(nice=ANCILLARY_NICE)}
+    if plant == "sim":
+        out["road_profile"] = dict(nice=ANCILLARY_NICE)
+    return out
 
 
 def _positive(name: str, value, unit: str) -> float:
@@ -228,6 +242,11 @@ def build_params(opt: RunOptions) -> dict[str, dict]:
         for node, params in rt_profile(opt.plant).items():
             for key, value in params.items():
                 merged[node].setdefault(key, value)
+    if opt.lockstep:
+        if opt.plant != "sim":
+            raise LaunchError("--lockstep needs --plant sim: real hardware keeps its own time")
+        merged["seat_sim"]["lockstep"] = True
+        merged["lqr_controller"]["lockstep"] = True
     # 3. validate every value, and the physics of the plant parameters
     for node, params in merged.items():
         for key, value in params.items():
@@ -241,6 +260,10 @@ def build_params(opt: RunOptions) -> dict[str, dict]:
                 BusSeatParams(**plant)
             except ValueError as exc:
                 raise LaunchError(f"{node}: {exc}") from None
+    if opt.lockstep:
+        # every node but the plant, which owns /clock, follows the simulated clock
+        for node in ("lqr_controller", "comfort_monitor", "road_profile"):
+            merged[node]["use_sim_time"] = True
     # sections for every node (those not started, e.g. seat_sim with --plant driver, are
     # inert; the emulator reads its plant from the seat_sim section)
     del nodes

@@ -49,6 +49,7 @@ class SoakOptions:
     bag: str | None = None
     domain_id: int | None = None
     params: str | None = None
+    rt: bool = True                 # the real-time profile where permitted (--no-rt: off)
 
     def validate(self) -> None:
         def positive(name: str, v: float, zero_ok: bool = False) -> None:
@@ -90,7 +91,7 @@ def run_soak(opt: SoakOptions, progress=None) -> dict:
 
     opt.validate()
     ropt = RunOptions(road=opt.road, speed_kmh=opt.speed_kmh, controller="lqr",
-                      duration_s=opt.duration_s, seed=opt.seed, params=opt.params)
+                      duration_s=opt.duration_s, seed=opt.seed, params=opt.params, rt=opt.rt)
     params = build_params(ropt)              # every input checked before anything starts
     if opt.bag is None:
         import datetime as _dt
