@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import StealMeter, comfort_claim, wait_line
+from conftest import wait_line
 
 from seat_control.comfort import evaluate
 from seat_sim.params import GRAVITY_M_S2, TABLE1
@@ -40,34 +40,53 @@ def _leftovers(marker: str) -> list[str]:
 
 @pytest.fixture(scope="module")
 def drives(tmp_path_factory):
-    """One passive and one LQR drive on the B road at 100 km/h, seed 3."""
+    """The B road at 100 km/h, seed 3: passive and LQR in real time (the default, with the
+    real-time profile where permitted), and LQR in lockstep (simulated time)."""
     out = {}
-    for ctrl in ("passive", "lqr"):
-        d = tmp_path_factory.mktemp(f"run_{ctrl}") / "run"
-        meter = StealMeter()
+    for name, ctrl, extra in (("passive", "passive", ()), ("lqr", "lqr", ()),
+                              ("lockstep", "lqr", ("--lockstep",))):
+        d = tmp_path_factory.mktemp(f"run_{name}") / "run"
         p = _run(d, "--road", "B", "--speed", "100", "--seed", "3", "--controller", ctrl,
-                 "--duration", str(DRIVE_S))
-        out[ctrl] = (d, p)
-        out[f"steal_{ctrl}"] = meter.fraction()
+                 "--duration", str(DRIVE_S), *extra, timeout=300)
+        out[name] = (d, p)
     return out
 
 
-@pytest.mark.parametrize("ctrl", ["passive", "lqr"])
-def test_run_exits_cleanly_and_leaves_no_process(drives, ctrl):
-    d, p = drives[ctrl]
+def _ages(run) -> np.ndarray:
+    """Per step, the age of the command the plant applied (-1: u = 0), from its record."""
+    from seat_sim.interfaces import APPLIED_FRESH, APPLIED_HELD, APPLIED_REFUSED
+    held = np.isin(run.applied_why, (APPLIED_FRESH, APPLIED_HELD, APPLIED_REFUSED))
+    return np.where(held, run.applied_age, -1).astype(np.int64)
+
+
+def _ideal(run, ctrl: str):
+    """The offline engine's ideal loop over the same drive (every command fresh)."""
+    sc = Scenario(road_class="B", speed_kmh=100, seed=3, controller=ctrl, distance_m=None,
+                  duration_s=len(run.state_stamp_ns) / 1000.0)
+    return run_scenario(sc)
+
+
+ALL = ["passive", "lqr", "lockstep"]
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_run_exits_cleanly_and_leaves_no_process(drives, name):
+    d, p = drives[name]
     assert p.returncode == 0, p.stdout + p.stderr
     assert "comfort summary" in p.stdout
+    assert "physics re-simulated from the record: max relative error" in p.stdout
     assert _leftovers(str(d)) == []
 
 
-@pytest.mark.parametrize("ctrl", ["passive", "lqr"])
-def test_topics_types_and_rates(drives, ctrl):
-    d, _ = drives[ctrl]
+@pytest.mark.parametrize("name", ALL)
+def test_topics_types_and_rates(drives, name):
+    d, _ = drives[name]
     run = load_run(d)
     expected = {
         "/seat/imu": "sensor_msgs/msg/Imu",
         "/seat/state": "sensor_msgs/msg/JointState",
         "/seat/actuator_cmd": "geometry_msgs/msg/Vector3Stamped",
+        "/seat/applied": "geometry_msgs/msg/Vector3Stamped",
         "/bus/tyre_force": "geometry_msgs/msg/WrenchStamped",
         "/road/profile": "trajectory_msgs/msg/JointTrajectory",
         "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
@@ -83,47 +102,127 @@ def test_topics_types_and_rates(drives, ctrl):
     steps = (run.state_stamp_ns[-1] - run.state_stamp_ns[0]) // 1_000_000 + 1
     assert steps == pytest.approx(DRIVE_S * 1000, abs=2)
     # the plant publishes every sample (those of an overrun late, with their own stamps),
-    # and every published sample reached the bag: the recorder loses nothing
+    # and every published sample reached the bag: the recorder loses nothing, the plant's
+    # record of what it applied covers every step
     sim = run.last_diagnostic("seat_sim")["values"]
     published = int(sim["published"])
     assert published == int(sim["steps"]) + 1
     assert len(run.state_stamp_ns) == published and np.all(ds == 1_000_000)
     assert len(run.imu_t) == published
+    assert np.array_equal(run.applied_stamp_ns, run.state_stamp_ns[:-1])
     # IMU follows REP 145 (gravity included) in the seat frame
     assert run.imu_frame == "seat_link"
     assert np.mean(run.accel) == pytest.approx(GRAVITY_M_S2, abs=0.05)
 
 
-@pytest.mark.parametrize("ctrl", ["passive", "lqr"])
-def test_commands_are_in_range_and_stamped_from_states(drives, ctrl):
-    d, _ = drives[ctrl]
+@pytest.mark.parametrize("name", ALL)
+def test_commands_are_in_range_and_stamped_from_states(drives, name):
+    d, _ = drives[name]
     run = load_run(d)
-    assert len(run.u) > 0.5 * len(run.state_stamp_ns)
-    assert np.all(np.abs(run.u) <= 1.0)
+    from seat_sim.interfaces import APPLIED_FRESH
+    assert np.all(np.abs(run.u) <= 1.0) and np.all(np.abs(run.applied_u) <= 1.0)
     # each command's stamp is the stamp of a state sample (the contract)
     assert np.isin(run.cmd_stamp_ns, run.state_stamp_ns).all()
-    if ctrl == "passive":
-        assert np.all(run.u == 0.0)
+    # every command the plant applied fresh is in the bag, with that value (the recorder's
+    # copy is complete for a controller that exits normally: it waits for the acks)
+    fresh = run.applied_why == APPLIED_FRESH
+    assert fresh.any()
+    answers = ~run.cmd_notice
+    by_stamp = dict(zip(run.cmd_stamp_ns[answers].tolist(), run.u[answers].tolist()))
+    assert all(by_stamp.get(s) == u for s, u in
+               zip(run.applied_stamp_ns[fresh].tolist(), run.applied_u[fresh].tolist()))
+    if name == "passive":
+        assert np.all(run.u == 0.0) and np.all(run.applied_u == 0.0)
     else:
-        assert np.max(np.abs(run.u)) > 0.05
+        assert np.max(np.abs(run.applied_u)) > 0.05
 
 
-@pytest.mark.parametrize("ctrl", ["passive", "lqr"])
-def test_graph_agrees_with_offline_engine_within_3_percent(drives, ctrl):
-    d, _ = drives[ctrl]
+@pytest.mark.parametrize("name", ALL)
+def test_physics_resimulates_exactly_from_the_plants_record(drives, name):
+    """Whatever the scheduling did, the recorded states are the plant's exact response to the
+    road it received and the commands it says it applied."""
+    from seatstack.analysis.resim import plant_from_run, resimulate, road_from_bag
+    d, _ = drives[name]
+    run = load_run(d)
+    res = resimulate(run, road_from_bag(d / "graph"), plant_from_run(d))
+    assert res.steps_total == DRIVE_S * 1000 and res.steps > 0
+    assert res.max_rel_error <= 1e-9, res
+
+
+@pytest.mark.parametrize("name", ["lqr", "lockstep"])
+def test_controller_law_replays_exactly_from_the_record(drives, name):
+    """Every command the plant applied is the LQR law of the state it was computed from
+    (k - age), and the closed loop with those ages reproduces the drive exactly."""
+    from seat_control.closed_loop import simulate_with_ages
+    from seatstack.engine import _model, controller_for
+    d, _ = drives[name]
+    run = load_run(d)
+    ages = _ages(run)
+    sc = Scenario(road_class="B", speed_kmh=100, seed=3, controller="lqr")
+    law = controller_for(sc)
+    k = np.arange(len(ages))
+    on = ages >= 0
+    want = np.array([law.command(run.x[i - a]) for i, a in zip(k[on], ages[on])])
+    np.testing.assert_allclose(run.applied_u[on], want, rtol=0, atol=1e-12)
+    assert np.all(run.applied_u[~on] == 0.0)
+    from seatstack.analysis.resim import road_from_bag
+    zeta = road_from_bag(d / "graph")[:len(run.state_stamp_ns)]
+    ages_n = np.concatenate([ages, [0]])
+    tr = simulate_with_ages(_model(sc.plant, 1e-3), law, zeta, ages_n, run.x[0])
+    scale = np.max(np.abs(run.x), axis=0)
+    assert np.max(np.abs(tr.x - run.x) / scale) <= 1e-9
+
+
+def test_lockstep_equals_the_offline_engine_to_round_off(drives):
+    """Simulated time: every step waits for its answer, so the graph computes exactly what
+    the offline engine computes, whatever the machine's load."""
+    d, _ = drives["lockstep"]
+    run = load_run(d)
+    assert np.all(run.applied_age == 0) and len(run.applied_age) == DRIVE_S * 1000
+    ref = _ideal(run, "lqr")
+    scale = np.max(np.abs(ref.trajectory.x), axis=0)
+    err = np.max(np.abs(run.x - ref.trajectory.x) / scale)
+    assert err <= 1e-9, err
+    np.testing.assert_allclose(run.applied_u, ref.trajectory.u[:-1], rtol=0, atol=1e-12)
+    a, missing = uniform_accel(run)
+    assert missing == 0
+    assert evaluate(a, 1000.0).aw_rms == pytest.approx(ref.metrics.aw_rms, rel=1e-9)
+    # the monitor's clock was the simulated one: its final value saw every sample
+    assert run.metrics["aw_rms"][1][-1] == pytest.approx(ref.metrics.aw_rms, rel=0.01)
+
+
+@pytest.mark.parametrize("name", ["passive", "lqr"])
+def test_graph_agrees_with_offline_engine_within_3_percent(drives, name):
+    """Real time: the comfort cost of missed deadlines. With u = 0 it is nil (exact physics).
+    With feedback it stays within 3 % whenever the plant never had to go passive: a held
+    command is then at most command_timeout_s (10 ms) old, a third of the actuator lag Ta,
+    and tests/test_held_steps.py shows that costs < 1 % for any held fraction up to 30 %.
+    Where the plant did go passive, the comparison is with the offline loop replaying the
+    same ages, which must agree exactly (missed deadlines are then measured, not excused)."""
+    d, _ = drives[name]
     run = load_run(d)
     a, missing = uniform_accel(run)
     assert missing < 0.01 * len(a)          # overrun-skipped samples are rare
     aw_graph = evaluate(a, 1000.0).aw_rms
-    sc = Scenario(road_class="B", speed_kmh=100, seed=3, controller=ctrl, distance_m=None,
-                  duration_s=len(a) / 1000.0)
-    aw_off = run_scenario(sc).metrics.aw_rms
+    aw_off = _ideal(run, name).metrics.aw_rms
     diff = aw_graph / aw_off - 1
-    if ctrl == "passive":           # u = 0 whatever the timing: exact physics, always asserted
+    ages = _ages(run)
+    first_fresh = int(np.argmax(ages == 0))
+    passive_after_start = int(np.sum(ages[first_fresh:] < 0))
+    held = float(np.mean(ages[first_fresh:] != 0))
+    print(f"a_w RMS graph {aw_graph:.4f}, offline {aw_off:.4f} m/s^2 ({100 * diff:+.2f} %), "
+          f"held {100 * held:.2f} %, passive steps after the start {passive_after_start}")
+    if name == "passive" or passive_after_start == 0:
         assert abs(diff) <= 0.03, (aw_graph, aw_off)
-    else:                           # feedback: missed deadlines change the comfort
-        comfort_claim(abs(diff) <= 0.03, f"a_w RMS graph {aw_graph:.4f}, offline {aw_off:.4f}"
-                      f" m/s^2 ({100 * diff:+.2f} %, limit 3 %)", drives[f"steal_{ctrl}"])
+    else:
+        from seat_control.closed_loop import simulate_with_ages
+        from seatstack.engine import _model, controller_for
+        from seatstack.analysis.resim import road_from_bag
+        sc = Scenario(road_class="B", speed_kmh=100, seed=3, controller=name)
+        zeta = road_from_bag(d / "graph")[:len(run.state_stamp_ns)]
+        tr = simulate_with_ages(_model(sc.plant, 1e-3), controller_for(sc), zeta,
+                                np.concatenate([ages, [0]]), run.x[0])
+        assert aw_graph == pytest.approx(evaluate(tr.accel, 1000.0).aw_rms, rel=1e-6)
     # the live monitor's final value agrees with the recomputation from the raw samples
     live = run.metrics["aw_rms"][1][-1]
     if missing == 0:
@@ -133,26 +232,17 @@ def test_graph_agrees_with_offline_engine_within_3_percent(drives, ctrl):
 def test_road_topic_equals_offline_road(drives):
     from road_profile.synthesis import RoadSpec, SyntheticRoad
     from road_profile.timebase import road_time_series
-    from rclpy.serialization import deserialize_message
-    from trajectory_msgs.msg import JointTrajectory
-    from seatstack.bag.reader import BagReader
+    from seatstack.analysis.resim import road_from_bag
     d, _ = drives["lqr"]
-    zs, ks = [], []
-    for m in BagReader(d / "graph").messages(["/road/profile"]):
-        msg = deserialize_message(m.data, JointTrajectory)
-        for p in msg.points:
-            ks.append((p.time_from_start.sec * 10**9 + p.time_from_start.nanosec) // 10**6)
-            zs.append(p.positions[0])
-    ks, zs = np.array(ks), np.array(zs)
-    order = np.argsort(ks)
-    ks, zs = ks[order], zs[order]
-    assert ks[0] == 0 and np.all(np.diff(ks) == 1)
-    ref = road_time_series(SyntheticRoad(RoadSpec("B", seed=3)), 100.0, 1e-3, len(ks))
+    zs = road_from_bag(d / "graph")
+    ref = road_time_series(SyntheticRoad(RoadSpec("B", seed=3)), 100.0, 1e-3, len(zs))
     np.testing.assert_allclose(zs, ref, rtol=0, atol=1e-12)
 
 
 def test_fail_passive_when_the_controller_dies(tmp_path, procs):
-    """SIGKILL the controller mid-drive: u = 0 within the 10 ms timeout, then Fa decays."""
+    """SIGKILL the controller mid-drive: the plant's own record shows the last command held
+    for the 10 ms timeout, then u = 0 to the end; the states show Fa then decays freely."""
+    from seat_sim.interfaces import APPLIED_FRESH, APPLIED_HELD, APPLIED_PASSIVE
     from seatstack.launch.graph import RunOptions, build_params, write_params
     opt = RunOptions(road="C", speed_kmh=60, controller="lqr", duration_s=6.0, seed=1)
     params = build_params(opt)
@@ -173,21 +263,28 @@ def test_fail_passive_when_the_controller_dies(tmp_path, procs):
     time.sleep(2.0)                      # ~2 s of controlled driving
     ctl.kill()
     assert sim.wait(timeout=90) == 0
-    time.sleep(0.5)
     rec.send_signal(2)
-    assert rec.wait(timeout=10) == 0
+    assert rec.wait(timeout=30) == 0
     run = load_run(tmp_path)
-    last_cmd = int(run.cmd_stamp_ns.max())
+    why, age = run.applied_why, run.applied_age
+    assert len(why) == len(run.state_stamp_ns) - 1        # the record covers every step
+    fresh = np.flatnonzero(why == APPLIED_FRESH)
+    assert len(fresh) > 0, "the controller never drove the plant"
+    last = int(fresh[-1])
+    # after the last fresh command: held while the newest command received (perhaps a late
+    # answer to a later state) is younger than the 10-step timeout, then passive from the
+    # step where it reaches it, to the end of the drive
+    tail_why, tail_age = why[last + 1:], age[last + 1:]
+    n_held = int(np.argmax(tail_why != APPLIED_HELD))
+    assert np.all((tail_age[:n_held] >= 1) & (tail_age[:n_held] <= 9)), tail_age[:n_held]
+    assert tail_age[n_held] == 10, tail_age[:n_held + 1]
+    assert np.all(tail_why[n_held:] == APPLIED_PASSIVE) and len(tail_why) - n_held > 1000
+    assert np.all(run.applied_u[last + 1 + n_held:] == 0.0)
+    # the physics: with u = 0 the actuator force decays as Fa[k+1] = a Fa[k] from there on
+    k0 = last + 1 + n_held
     fa = run.x[:, 6]
-    k_last = int(np.searchsorted(run.state_stamp_ns, last_cmd))
     a = np.exp(-1e-3 / TABLE1.Ta)
-    # with u = 0 the actuator force decays as Fa[k+1] = a Fa[k]; before the timeout the
-    # held command keeps driving it. Find the first step of pure decay after the last command.
-    ratio = fa[k_last + 1:k_last + 60] / fa[k_last:k_last + 59]
-    pure = np.abs(ratio - a) < 1e-6
-    first = int(np.argmax(pure))
-    assert pure[first:first + 40].all()
-    assert first <= 10 + 1, f"u = 0 applied {first} steps after the last command (timeout 10)"
+    np.testing.assert_allclose(fa[k0 + 1:k0 + 200], a * fa[k0:k0 + 199], rtol=1e-9, atol=1e-12)
     diag = [st for _t, st in run.diagnostics if st["name"].endswith("seat_sim")
             and st["level"] == 2]
     assert any("stale command" in st["message"] for st in diag)

@@ -16,7 +16,7 @@ from seat_sim.kernels import plant_step, seat_acceleration
 
 from .controllers import StateFeedback, feedback_command, stroke_guard
 
-__all__ = ["Trajectory", "simulate", "simulate_reference_python"]
+__all__ = ["Trajectory", "simulate", "simulate_with_ages", "simulate_reference_python"]
 
 
 class Trajectory(NamedTuple):
@@ -58,6 +58,47 @@ def simulate(model: DiscreteModel, law: StateFeedback, zeta_m: np.ndarray,
     x0 = np.zeros(7) if x0 is None else np.ascontiguousarray(x0, dtype=float)
     _run(model.Ad, model.Bd, model.Hd, model.Ca, np.ascontiguousarray(law.K, dtype=float),
          float(law.stroke_limit_m), float(law.stroke_taper), zeta, x0, X, U, ACC)
+    return Trajectory(X, U, ACC, zeta, model.dt_s)
+
+
+@njit(cache=True)
+def _run_ages(Ad, Bd, Hd, Ca, K, stroke_limit_m, stroke_taper, zeta, x0, age, X, U, ACC):
+    n = zeta.shape[0]
+    X[0, :] = x0
+    for k in range(n):
+        x = X[k]
+        ACC[k] = seat_acceleration(Ca, x)
+        a = age[k]
+        if a < 0 or a > k:
+            u = 0.0
+        else:
+            u = feedback_command(K, X[k - a], stroke_limit_m, stroke_taper)
+        U[k] = u
+        if k + 1 < n:
+            plant_step(Ad, Bd, Hd, x, u, zeta[k], X[k + 1])
+
+
+def simulate_with_ages(model: DiscreteModel, law: StateFeedback, zeta_m: np.ndarray,
+                       age_steps: np.ndarray, x0: np.ndarray | None = None) -> Trajectory:
+    """Closed loop in which step k applies the command computed from state ``k - age[k]``.
+
+    ``age_steps`` (n,) int: 0 = a fresh command (the ideal loop, :func:`simulate`); a > 0 =
+    the plant held the answer to a state ``a`` steps old (missed deadlines); -1 = u = 0
+    (fail-passive, or no command yet). This is what the simulator node does with the
+    commands that reach it, so replaying the ages of its ``/seat/applied`` record reproduces
+    a real-time drive, and random ages show what missed deadlines cost.
+    """
+    zeta = np.ascontiguousarray(zeta_m, dtype=float)
+    n = zeta.shape[0]
+    age = np.ascontiguousarray(age_steps, dtype=np.int64)
+    if age.shape != (n,):
+        raise ValueError(f"age_steps must have shape ({n},) like the road, got {age.shape}")
+    X = np.empty((n, 7))
+    U = np.empty(n)
+    ACC = np.empty(n)
+    x0 = np.zeros(7) if x0 is None else np.ascontiguousarray(x0, dtype=float)
+    _run_ages(model.Ad, model.Bd, model.Hd, model.Ca, np.ascontiguousarray(law.K, dtype=float),
+              float(law.stroke_limit_m), float(law.stroke_taper), zeta, x0, age, X, U, ACC)
     return Trajectory(X, U, ACC, zeta, model.dt_s)
 
 

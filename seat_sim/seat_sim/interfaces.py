@@ -13,7 +13,8 @@ __all__ = ["Topics", "TOPICS", "QosSpec", "CONTROL_PUB", "CONTROL_SUB", "LOCKSTE
            "CLOCK_QOS", "RECORDED_PUB", "RECORDED_SUB",
            "ROAD_QOS", "FRAME_SEAT", "FRAME_BODY", "COMMAND_TIMEOUT_S", "STATE_JOINTS",
            "RECORDED_TOPICS", "APPLIED_FRESH", "APPLIED_HELD", "APPLIED_PASSIVE",
-           "APPLIED_REFUSED", "APPLIED_CONFLICT", "APPLIED_INACTIVE", "APPLIED_REASONS"]
+           "APPLIED_REFUSED", "APPLIED_CONFLICT", "APPLIED_INACTIVE", "APPLIED_REASONS",
+           "CMD_NOTICE_PASSIVE"]
 
 
 @dataclass(frozen=True)
@@ -58,6 +59,12 @@ RECORDED_TOPICS = {
     TOPICS.vdv: "std_msgs/msg/Float64",
     TOPICS.crest_factor: "std_msgs/msg/Float64",
 }
+
+#: ``/seat/actuator_cmd`` ``vector.x``: 0 for an answer to a state; this value marks the
+#: controller's fail-passive notice (u = 0 sent when its state input went stale, stamped with
+#: the last state it answered). A notice is never applied as an answer: after a stall of the
+#: plant it would otherwise replace the real answer in a depth-1 queue.
+CMD_NOTICE_PASSIVE = 1.0
 
 #: ``/seat/applied``: what the plant applied over each step k -> k+1, one message per step,
 #: stamped with the stamp of state k. ``vector.z`` = the normalised command u applied [-],

@@ -22,8 +22,8 @@ from sensor_msgs.msg import JointState
 from seat_control.controllers import (CONTROLLERS, DEFAULT_SKYHOOK_C, feedback_command,
                                       make_controller)
 from seat_control.lqr import PAPER_WEIGHTS, BrysonWeights
-from seat_sim.interfaces import (CONTROL_PUB, CONTROL_SUB, FRAME_SEAT, STATE_JOINTS, TOPICS,
-                                 QosSpec)
+from seat_sim.interfaces import (CMD_NOTICE_PASSIVE, CONTROL_PUB, CONTROL_SUB, FRAME_SEAT,
+                                 STATE_JOINTS, TOPICS, QosSpec)
 from seat_sim.nodes.common import (ERROR, OK, WARN, Diagnostics, StartupError,
                                    apply_rt_params, declare_params, flush_publishers,
                                    qos_profile, run_node)
@@ -97,11 +97,11 @@ class ControllerNode(Node):
         self.kf = self._design_kalman(self.cfg) if self.cfg["estimator"] == "kalman" else None
         self.stroke_limit_m = self.cfg["stroke_limit_m"]
         self.stroke_taper = self.cfg["stroke_taper"]
-        # 1 s of commands kept for reliable readers that fall behind (the recorder): with
+        # 10 s of commands kept for reliable readers that fall behind (the recorder): with
         # depth 10 a recorder stalled for 10 ms lost commands for good. The plant reads best
         # effort depth 1, so this does not queue anything on the control path.
         q = qos_profile(CONTROL_PUB)
-        q.depth = 1000
+        q.depth = 10000
         self.pub = self.create_publisher(Vector3Stamped, TOPICS.command, q)
         self.diag = Diagnostics(self)
         # the loop thread waits on the state subscription itself (see seat_sim polling.py):
@@ -364,8 +364,12 @@ class ControllerNode(Node):
         if age > self.cfg["state_timeout_s"] and not self.stale:
             self.stale = True
             self.counters["stale_events"] += 1
-            self.cmd.vector.z = 0.0   # keeps the stamp of the last state it answered
+            # a notice, not an answer (vector.x, interfaces.CMD_NOTICE_PASSIVE): u = 0 with the
+            # stamp of the last state answered
+            self.cmd.vector.z = 0.0
+            self.cmd.vector.x = CMD_NOTICE_PASSIVE
             self.pub.publish(self.cmd)
+            self.cmd.vector.x = 0.0
             self.diag.publish(ERROR, f"stale state: no {TOPICS.state} for {age * 1e3:.0f} ms; "
                               "output u = 0", dict(self.counters))
 

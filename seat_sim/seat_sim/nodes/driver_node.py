@@ -36,7 +36,7 @@ from seat_sim.hardware.protocol import (CMD_PASSIVE, Command, CommandMode, Fault
 from seat_sim.hardware.transport import (DEFAULT_PORT, SerialTransport, TransportError,
                                          UdpTransport)
 from seat_sim.interfaces import (APPLIED_FRESH, APPLIED_HELD, APPLIED_PASSIVE,
-                                 COMMAND_TIMEOUT_S, CONTROL_SUB, FRAME_BODY, FRAME_SEAT,
+                                 CMD_NOTICE_PASSIVE, COMMAND_TIMEOUT_S, CONTROL_SUB, FRAME_BODY, FRAME_SEAT,
                                  RECORDED_PUB, STATE_JOINTS, TOPICS)
 from seat_sim.params import TABLE1
 from seat_sim.paramspec import RT_PARAMS, ParamSpec
@@ -337,7 +337,7 @@ class DriverNode(Node):
                     self.ready = True
                     self._send_heartbeat()
                     self.get_logger().info(f"actuator on {self.link.describe()} ready; "
-                                           "starting")
+                                           "graph complete: stepping")
             if now > limit:
                 what = (f"actuator controller on {self.link.describe()}" if self.dev is None
                         else f"controller on {TOPICS.command} and "
@@ -556,6 +556,9 @@ class DriverNode(Node):
         """The simulator's rules: (sample, u) of an acceptable command, else None."""
         c = self.c
         c["cmd_received"] += 1
+        if msg.vector.x == CMD_NOTICE_PASSIVE:
+            c["cmd_notices"] = c.get("cmd_notices", 0) + 1   # not an answer (interfaces.py)
+            return None
         if msg.header.frame_id != self.cfg["frame_id"]:
             c["cmd_frame"] += 1      # not a command for this seat's frame
             return None

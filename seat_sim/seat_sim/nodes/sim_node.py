@@ -27,7 +27,8 @@ from trajectory_msgs.msg import JointTrajectory
 from seat_sim.deadline import wait_for_deadline
 from seat_sim.discrete import discretize
 from seat_sim.interfaces import (APPLIED_CONFLICT, APPLIED_FRESH, APPLIED_HELD,
-                                 APPLIED_PASSIVE, APPLIED_REFUSED, COMMAND_TIMEOUT_S,
+                                 APPLIED_PASSIVE, APPLIED_REFUSED, CMD_NOTICE_PASSIVE,
+                                 COMMAND_TIMEOUT_S,
                                  CLOCK_QOS, CONTROL_SUB, FRAME_SEAT, LOCKSTEP_SUB, RECORDED_PUB, ROAD_QOS,
                                  STATE_JOINTS, TOPICS)
 from seat_sim.kernels import plant_step, seat_acceleration, warm_up
@@ -76,7 +77,7 @@ SIM_PARAMS = PLANT_PARAMS + (
 ) + RT_PARAMS
 
 _ROAD_RING = 1 << 17  # samples of road kept (131 s at 1 kHz)
-_SAMPLE_HISTORY = 2000  # samples each 1 kHz publisher keeps for reliable readers (2 s)
+_SAMPLE_HISTORY = 10000  # samples each 1 kHz publisher keeps for reliable readers (10 s)
 _LAT_RING = 1 << 14
 #: lockstep: every this many steps the plant waits until its reliable readers have caught up
 #: (well below _SAMPLE_HISTORY, so a starved recorder never loses a sample)
@@ -98,8 +99,9 @@ class SimNode(Node):
         warm_up()
 
         # The sample topics keep _SAMPLE_HISTORY samples for reliable readers that fall behind
-        # (a starved recorder): with depth 100 a reader stalled for > 0.1 s lost samples for
-        # good, because the writer no longer held them when the reader asked again.
+        # (a starved recorder): a reader stalled for longer than the history loses samples for
+        # good, because the writer no longer holds them when the reader asks again (2 s was
+        # too short on a loaded 2-core machine). About 3 MB per topic.
         q = qos_profile(RECORDED_PUB)
         q.depth = _SAMPLE_HISTORY
         self.pub_imu = self.create_publisher(Imu, TOPICS.imu, q)
@@ -135,7 +137,8 @@ class SimNode(Node):
                              fail_passive_steps=0, fail_passive_events=0, road_late=0,
                              cmd_received=0, cmd_nan=0, cmd_clamped=0, cmd_foreign=0,
                              cmd_late=0, cmd_frame=0, lost_contact_steps=0,
-                             cmd_conflicts=0, conflict_steps=0, lockstep_timeouts=0)
+                             cmd_conflicts=0, conflict_steps=0, lockstep_timeouts=0,
+                             cmd_notices=0)
         self.fail_passive = False
         # optional timing record, preallocated (no allocation in the loop)
         n_rec = self.max_steps + 2 if (cfg["timing_file"] and self.max_steps) else 0
@@ -209,6 +212,9 @@ class SimNode(Node):
     def _on_command(self, msg: Vector3Stamped, received_ns: int) -> None:
         c = self.counters
         c["cmd_received"] += 1
+        if msg.vector.x == CMD_NOTICE_PASSIVE:
+            c["cmd_notices"] += 1   # the controller says it went passive: not an answer
+            return
         if msg.header.frame_id != self.cfg["frame_id"]:
             c["cmd_frame"] += 1     # not a command for this seat's frame
             self.n_refused += 1

@@ -66,7 +66,10 @@ def summarize_run(run_dir: Path, opt=None, offline: bool = True, estimator: str 
         from .analysis.resim import applied_counts
         out["applied"] = applied_counts(d)
         if opt is not None and opt.plant == "sim" and not getattr(opt, "compose", False):
-            out["resim_rel_error"] = _resim_error(run_dir, d)
+            res = _resim(run_dir, d)
+            if res is not None:
+                out["resim_rel_error"] = res.max_rel_error
+                out["resim_coverage"] = res.coverage
     if offline and opt is not None and not opt.road_csv:
         sc = Scenario(road_class=opt.road, speed_kmh=opt.speed_kmh, distance_m=None,
                       duration_s=len(a) / 1000.0, seed=opt.seed, controller=opt.controller)
@@ -88,15 +91,15 @@ def summarize_run(run_dir: Path, opt=None, offline: bool = True, estimator: str 
     return out
 
 
-def _resim_error(run_dir: Path, d) -> float | None:
-    """Worst relative error of the states re-simulated from the plant's record (None if the
-    record cannot be replayed, e.g. a road with gaps)."""
+def _resim(run_dir: Path, d):
+    """The states re-simulated from the plant's record (analysis.resim.Resimulation), or
+    None if the record cannot be replayed (e.g. a road with gaps)."""
     from .analysis.resim import plant_from_run, resimulate, road_from_bag
     from .errors import BagError
     try:
         zeta = road_from_bag(Path(run_dir) / "graph" if (Path(run_dir) / "graph").is_dir()
                              else run_dir)
-        return resimulate(d, zeta, plant_from_run(run_dir)).max_rel_error
+        return resimulate(d, zeta, plant_from_run(run_dir))
     except (BagError, ValueError):
         return None
 
@@ -135,8 +138,11 @@ def print_summary(s: dict) -> None:
               f"steps; held fraction {100 * (n - ap['fresh']) / n:.2f} %, longest non-fresh "
               f"run {ap['longest_non_fresh']} steps")
     if s.get("resim_rel_error") is not None:
+        cov = s.get("resim_coverage", 1.0)
         print(f"  physics re-simulated from the record: max relative error "
-              f"{s['resim_rel_error']:.1e}")
+              f"{s['resim_rel_error']:.1e}" + ("" if cov >= 1.0 else
+                                               f" over {100 * cov:.1f} % of the steps (the "
+                                               "recorder lost the rest)"))
     sim = s.get("sim")
     if sim:
         keys = ("steps", "missed_steps", "fail_passive_steps", "overruns", "latency_p50_ms",

@@ -30,13 +30,22 @@ __all__ = ["Resimulation", "resimulate", "road_from_bag", "plant_from_run", "app
 class Resimulation:
     """Outcome of :func:`resimulate`.
 
-    steps : steps compared; max_rel_error : worst |x_rec - x_sim| over all steps and states,
-    each state scaled by its largest recorded magnitude [-]; x_sim : (steps + 1, 7) states.
+    steps : steps compared; steps_total : steps of the drive (``steps < steps_total`` when
+    the recorder lost samples: each stretch of consecutive states with their applied
+    commands is then replayed from its first recorded state); segments : such stretches;
+    max_rel_error : worst |x_rec - x_sim| over all compared steps and states, each state
+    scaled by its largest recorded magnitude [-].
     """
 
     steps: int
+    steps_total: int
+    segments: int
     max_rel_error: float
-    x_sim: np.ndarray
+
+    @property
+    def coverage(self) -> float:
+        """Share of the drive's steps that were re-simulated [-]."""
+        return self.steps / max(1, self.steps_total)
 
 
 def road_from_bag(bag_dir: str | Path, topic: str = "/road/profile",
@@ -81,33 +90,43 @@ def resimulate(run: RunData, zeta_m: np.ndarray, plant: BusSeatParams,
                dt_s: float = 1e-3) -> Resimulation:
     """Replay the applied commands of ``run`` on the plant and compare with its states.
 
-    The recorded states must be the uninterrupted sequence k = 0 .. n and the applied record
-    must cover steps 0 .. n - 1 (BagError otherwise: the record is incomplete).
+    Step k is checked when the bag holds states k and k + 1 and the applied command of k;
+    each stretch of such steps starts from its recorded first state (the drive's start is
+    additionally checked against the equilibrium the plant starts in). Raises BagError when
+    nothing can be compared.
     """
     dt_ns = int(round(dt_s * 1e9))
     st = run.state_stamp_ns
-    if len(st) < 2:
-        raise BagError("the run holds fewer than two states: nothing to re-simulate")
-    ks = (st - st[0]) // dt_ns
-    if np.any(np.diff(ks) != 1):
-        raise BagError("the recorded states are not consecutive samples")
-    n = len(st) - 1
-    ap = run.applied_stamp_ns
-    if len(ap) < n:
-        raise BagError(f"the applied-command record holds {len(ap)} steps, the run {n}")
-    ka = (ap - st[0]) // dt_ns
-    if not np.array_equal(ka[:n], np.arange(n)):
-        raise BagError("the applied-command record does not match the states step by step")
-    if len(zeta_m) < n:
-        raise BagError(f"the road holds {len(zeta_m)} samples, the run {n} steps")
+    if len(st) < 2 or len(run.applied_stamp_ns) < 1:
+        raise BagError("the run holds fewer than two states or no applied-command record "
+                       "(/seat/applied): nothing to re-simulate")
+    t0 = int(st[0])
+    ks = (st - t0) // dt_ns
+    n_total = int(ks[-1])
+    have_x = np.full(n_total + 1, -1, dtype=np.int64)
+    have_x[ks] = np.arange(len(ks))
+    ka = (run.applied_stamp_ns - t0) // dt_ns
+    keep = (ka >= 0) & (ka < n_total)
+    u = np.full(n_total, np.nan)
+    u[ka[keep]] = run.applied_u[keep]
+    ok = (have_x[:-1] >= 0) & (have_x[1:] >= 0) & np.isfinite(u)
+    ok &= np.arange(n_total) < len(zeta_m)
+    if not ok.any():
+        raise BagError("no step has both of its states and its applied command in the bag")
     model = discretize(plant, dt_s)
-    X = np.empty((n + 1, 7))
-    u = np.ascontiguousarray(run.applied_u[:n], dtype=float)
-    zeta = np.ascontiguousarray(zeta_m[:n], dtype=float)
-    open_loop(model.Ad, model.Bd, model.Hd, equilibrium_state(zeta[0]), u, zeta, X)
+    edges = np.diff(np.concatenate(([0], ok.astype(np.int8), [0])))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    worst = 0.0
     scale = np.maximum(np.max(np.abs(run.x), axis=0), 1e-300)
-    err = float(np.max(np.abs(run.x - X) / scale))
-    return Resimulation(n, err, X)
+    zeta = np.ascontiguousarray(zeta_m, dtype=float)
+    for a, b in zip(starts, ends):             # steps a .. b-1, states a .. b
+        x0 = equilibrium_state(zeta[0]) if a == 0 else run.x[have_x[a]]
+        X = np.empty((b - a + 1, 7))
+        open_loop(model.Ad, model.Bd, model.Hd, np.ascontiguousarray(x0),
+                  np.ascontiguousarray(u[a:b]), zeta[a:b], X)
+        rec = run.x[have_x[a:b + 1]]
+        worst = max(worst, float(np.max(np.abs(rec - X) / scale)))
+    return Resimulation(int(ok.sum()), n_total, len(starts), worst)
 
 
 def applied_counts(run: RunData) -> dict[str, int]:
