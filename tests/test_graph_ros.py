@@ -34,8 +34,10 @@ def _run(tmp: Path, *args: str, timeout: float = 120) -> subprocess.CompletedPro
 
 
 def _leftovers(marker: str) -> list[str]:
-    out = subprocess.run(["ps", "-eo", "pid,args"], capture_output=True, text=True).stdout
-    return [line for line in out.splitlines() if marker in line and "ps -eo" not in line]
+    # -ww: without it ps cuts the lines at 80 columns under pytest, before the path
+    out = subprocess.run(["ps", "-ww", "-eo", "pid,args"], capture_output=True,
+                         text=True).stdout
+    return [line for line in out.splitlines() if marker in line and "ps -ww" not in line]
 
 
 @pytest.fixture(scope="module")

@@ -403,4 +403,10 @@ def _exit_after(seconds: float, code: int) -> None:
 
 
 def _raise_interrupt():
+    # the first SIGINT/SIGTERM starts the clean shutdown; later ones (a second Ctrl-C, the
+    # parent-death SIGTERM, which the kernel may repeat as the launcher's threads die) must
+    # not cut on_shutdown short: the bags' close, the driver's passive command, the flushes
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    _exit_after(30.0, 1)      # a shutdown that hangs still ends, launcher or not
     raise KeyboardInterrupt

@@ -20,6 +20,8 @@ from ..launch.processes import ProcessLauncher, graph_env
 __all__ = ["add_parser", "run", "prepare_run_dir", "launch_graph"]
 
 DEFAULT_BAG_ROOT = Path("bags")
+#: how long the recorder may take to write what it holds after the drive [s]
+RECORDER_STOP_S = 60.0
 
 
 def add_parser(p) -> None:
@@ -42,10 +44,18 @@ def add_parser(p) -> None:
                    help="none: the controller feeds back the plant's full state (the paper); "
                         "kalman: a Kalman estimate from the accelerometers and the stroke, "
                         "what a real seat measures (docs/estimation.md) [none]")
-    p.add_argument("--rt", action="store_true",
-                   help="real-time profile for the plant and the controller: SCHED_FIFO loop "
-                        "threads on the last CPU, FIFO middleware and executor threads, "
-                        "mlockall (docs/performance.md; a params file's values win)")
+    rt = p.add_mutually_exclusive_group()
+    rt.add_argument("--rt", dest="rt", action="store_true", default=True,
+                    help="the real-time profile, on by default where permitted: SCHED_FIFO "
+                         "loop threads on the last CPU, FIFO middleware and executor threads, "
+                         "memory locked, the nodes around the loop at nice +10 "
+                         "(docs/performance.md; a params file's values win)")
+    rt.add_argument("--no-rt", dest="rt", action="store_false",
+                    help="normal scheduling for every node")
+    p.add_argument("--lockstep", action="store_true",
+                   help="simulated time: the plant publishes /clock and steps as soon as the "
+                        "controller has answered, every node uses use_sim_time; the result "
+                        "equals the offline engine's whatever the load (docs/architecture.md)")
     p.add_argument("--compose", action="store_true",
                    help="all nodes in one process on one executor (for comparison)")
     p.add_argument("--network", action="store_true",
@@ -107,7 +117,9 @@ def launch_graph(opt: RunOptions, run_dir: Path, *, compose: bool = False,
             for node in graph_nodes("sim"):
                 launcher.start(node.name, node.module)
             main_proc = launcher.get("seat_sim")
-        _watch(launcher, main_proc, drive_s, extra_wait_s, progress)
+        # lockstep runs as fast as the graph can go: slower than real time on a loaded machine
+        _watch(launcher, main_proc, drive_s, extra_wait_s + (19 * drive_s if opt.lockstep
+                                                              else 0.0), progress)
         bad = launcher.failed()
         if bad:
             p = bad[0]
@@ -124,13 +136,14 @@ def launch_graph(opt: RunOptions, run_dir: Path, *, compose: bool = False,
             signal.signal(signal.SIGINT, signal.SIG_IGN)
             launcher.stop(timeout_s=5.0)
         else:
-            # stop the producers first, the recorder last so it gets the final messages
+            # stop the producers first (each waits until the recorder has acknowledged what it
+            # sent), the recorder last, with time to write what it still holds: on a loaded
+            # machine it may be seconds behind, and a SIGKILL would lose its open chunk
             names = [p.name for p in launcher.procs]
-            launcher.stop([n for n in names if n not in ("recorder", "comfort_monitor")])
-            time.sleep(0.3)
-            launcher.stop(["comfort_monitor"])
-            time.sleep(0.3)
-            launcher.stop()
+            launcher.stop([n for n in names if n not in ("recorder", "comfort_monitor")],
+                          timeout_s=10.0)
+            launcher.stop(["comfort_monitor"], timeout_s=10.0)
+            launcher.stop(timeout_s=RECORDER_STOP_S)
     return {p.name: p.popen.returncode for p in launcher.procs}
 
 
@@ -140,10 +153,12 @@ def _start_emulator(launcher: ProcessLauncher, opt: RunOptions, params: dict) ->
     import subprocess
     log_path = launcher.log_dir / "emulator.log"
     log = open(log_path, "w")
+    from ..launch.processes import NodeProcess, die_with_parent
+    # like the nodes, it gets SIGTERM when the launcher dies (it stops stepping and exits)
     p = subprocess.Popen(emulator_args(opt, params), stdout=log, stderr=subprocess.STDOUT,
-                         env=launcher.env, start_new_session=True)
+                         env=launcher.env, start_new_session=True,
+                         preexec_fn=die_with_parent())
     log.close()
-    from ..launch.processes import NodeProcess
     proc = NodeProcess("emulator", p, log_path)
     launcher.procs.append(proc)
     deadline = time.monotonic() + 60
@@ -157,10 +172,27 @@ def _start_emulator(launcher: ProcessLauncher, opt: RunOptions, params: dict) ->
     raise LaunchError(f"hardware emulator did not start within 60 s; see {log_path}")
 
 
+#: longest start-up (imports, discovery) before the plant steps [s]; the plant itself gives
+#: up after its wait_for_graph_s (30 s) once it runs
+STARTUP_LIMIT_S = 240.0
+
+
+def _stepping(log_path) -> bool:
+    """True once the plant's log says it steps (the drive clock starts there)."""
+    try:
+        with open(log_path, "rb") as fh:
+            return b"graph complete: stepping" in fh.read()
+    except OSError:
+        return False
+
+
 def _watch(launcher: ProcessLauncher, main_proc, drive_s: float, extra_wait_s: float,
            progress: bool) -> None:
+    """Wait for the plant to end the drive. The time limit counts from its first step:
+    start-up on a loaded machine (imports alone) can take longer than the drive."""
     t0 = time.monotonic()
-    limit = drive_s + extra_wait_s
+    limit = STARTUP_LIMIT_S
+    started = False
     bar = None
     if progress and sys.stderr.isatty():
         from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -174,9 +206,12 @@ def _watch(launcher: ProcessLauncher, main_proc, drive_s: float, extra_wait_s: f
             if launcher.failed():
                 return
             el = time.monotonic() - t0
+            if not started and _stepping(main_proc.log_path):
+                started, t0, el, limit = True, time.monotonic(), 0.0, drive_s + extra_wait_s
             if el > limit:
-                raise LaunchError(f"the drive did not finish within {limit:.0f} s; see "
-                                  f"{launcher.log_dir}")
+                what = ("the drive did not finish within" if started
+                        else "the plant did not start stepping within")
+                raise LaunchError(f"{what} {limit:.0f} s; see {launcher.log_dir}")
             if bar is not None:
                 bar.update(task, completed=min(drive_s, el))
             time.sleep(0.1)
@@ -190,7 +225,7 @@ def run(args) -> int:
                      duration_s=args.duration, distance_m=args.distance, seed=args.seed,
                      bag=args.bag, params=args.params, road_csv=args.road_csv,
                      namespace=args.namespace, plant=args.plant, estimator=args.estimator,
-                     rt=args.rt)
+                     rt=args.rt, lockstep=args.lockstep)
     # SIGTERM (systemd, docker stop, kill) stops the graph like Ctrl-C instead of killing
     # only the launcher and leaving its nodes running
     signal.signal(signal.SIGTERM, lambda *_: _interrupt())
@@ -204,7 +239,9 @@ def run(args) -> int:
           f"{opt.speed_kmh:g} km/h, controller {opt.controller}"
           f"{'' if estimator == 'none' else f' on a {estimator} estimate'}, "
           f"{opt.drive_duration_s():.1f} s drive, seed {opt.seed}, plant {opt.plant}"
-          f"{' (composed)' if args.compose else ''}{', real-time profile' if opt.rt else ''}")
+          f"{' (composed)' if args.compose else ''}"
+          f"{', lockstep (simulated time)' if opt.lockstep else ''}")
+    print(_rt_line(opt.rt))
     print(f"run directory: {run_dir}")
     launch_graph(opt, run_dir, compose=args.compose, network=args.network,
                  domain_id=args.domain_id, progress=not args.quiet)
@@ -215,6 +252,18 @@ def run(args) -> int:
                             kalman_force_sensor=ctl.get("kalman_force_sensor", False))
     print_summary(summary)
     return 0
+
+
+def _rt_line(rt: bool) -> str:
+    """One line on the real-time profile: on (and why it is permitted), or why not."""
+    if not rt:
+        return "real-time profile: off (--no-rt): normal scheduling"
+    from seat_sim.nodes.common import rt_permission
+    ok, why = rt_permission(80)
+    if ok:
+        return f"real-time profile: on ({why} may use SCHED_FIFO)"
+    return (f"real-time profile: requested but not permitted ({why}); the nodes warn and "
+            "run with normal scheduling")
 
 
 def _interrupt():

@@ -2,19 +2,90 @@
 
 Each node runs as ``python -m <module> --ros-args --params-file <run params> [-r __ns:=..]``
 in its own process group. Stopping sends SIGINT, waits, then SIGKILLs whatever is left, so no
-process outlives the launcher. Discovery is localhost-only unless ``network`` is asked for.
+process outlives the launcher. If the launcher itself dies without stopping them (SIGKILL, a
+crash, the OOM killer), the kernel sends each of them SIGTERM (:func:`die_with_parent`), and
+they shut down as on Ctrl-C. Discovery is localhost-only unless ``network`` is asked for.
 """
 from __future__ import annotations
 
+import ctypes
+import functools
 import os
 import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["NodeProcess", "ProcessLauncher", "graph_env", "fastdds_profile_file"]
+__all__ = ["NodeProcess", "ProcessLauncher", "die_with_parent", "graph_env",
+           "fastdds_profile_file"]
+
+_PR_SET_PDEATHSIG = 1     # <linux/prctl.h>
+
+
+@functools.lru_cache(maxsize=1)
+def _prctl():
+    """libc's ``prctl``, resolved once in the launcher (never in a forked child), or None
+    where there is none (not Linux)."""
+    try:
+        f = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    f.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong]
+    f.restype = ctypes.c_int
+    return f
+
+
+def die_with_parent(sig: int = signal.SIGTERM) -> Callable[[], None] | None:
+    """A ``preexec_fn`` for :class:`subprocess.Popen`: the child gets ``sig`` when the process
+    that started it dies, however it dies (SIGKILL included), via ``prctl(PR_SET_PDEATHSIG)``.
+    None where prctl does not exist. Used for every process of the graph (the nodes and the
+    hardware emulator), together with ``start_new_session=True`` (the kernel's parent-death
+    signal does not depend on the session or the process group).
+
+    SIGTERM, not SIGKILL: every node handles SIGTERM like Ctrl-C (``run_nodes``, the
+    recorder's ``main``): the recorder drains its queues and closes its bag, the comfort
+    monitor closes its own, the actuator driver sends the device a passive command (u = 0)
+    and drops ``HOST_READY``, the simulator and the emulator stop stepping. A SIGKILL would
+    leave both bags to ``seatstack bag recover`` and the device to its watchdog. The price:
+    a node hung so badly that it ignores SIGTERM is not killed (docs/safety.md, "When the
+    launcher dies").
+
+    What the function runs in the child, between fork and exec, is kept minimal (no import,
+    no allocation of note, no lock; ``prctl`` was resolved in the parent):
+
+    1. ``sig`` back to its default action. The launcher handles SIGTERM in Python, and the
+       child inherits that handler until exec; a death signal caught by it would be lost at
+       exec and the child would run on, orphaned. With the default action it terminates the
+       child at any point up to the node installing its own handler.
+    2. ``prctl(PR_SET_PDEATHSIG, sig)``; it is kept across exec (not for set-user-ID
+       programs, which these are not).
+    3. The race: if the parent died before step 2, no signal will ever come; the parent pid
+       has then changed (the child was re-parented), and the child exits at once.
+
+    The signal fires when the *thread* that forked the child ends, not only the process: call
+    Popen from a thread that lives as long as the launcher (``seatstack run`` starts everything
+    from its main thread). It can also come more than once: a child whose parent thread ends
+    while other threads of the launcher still live is re-parented to one of them and signalled
+    again when that one ends (measured: 1-4 SIGTERMs with a 5-thread parent; the launcher has
+    at least 3, BLAS included). A node must therefore not let a repeated SIGTERM interrupt
+    its shutdown.
+    """
+    prctl = _prctl()
+    if prctl is None:
+        return None
+    parent = os.getpid()
+
+    def preexec() -> None:
+        signal.signal(sig, signal.SIG_DFL)
+        if prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0) != 0:
+            raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
+        if os.getppid() != parent:
+            os._exit(128 + int(sig))   # the launcher is already gone
+
+    return preexec
 
 #: Fast DDS participant profiles of the graph's processes (docs/safety.md).
 #:
@@ -164,7 +235,7 @@ class ProcessLauncher:
         log_path = self.log_dir / f"{name}.log"
         log = open(log_path, "w")
         p = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, env=self.env,
-                             start_new_session=True)
+                             start_new_session=True, preexec_fn=die_with_parent())
         log.close()
         proc = NodeProcess(name, p, log_path)
         self.procs.append(proc)
