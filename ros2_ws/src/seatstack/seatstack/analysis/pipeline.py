@@ -22,7 +22,8 @@ from .metrics import comfort_result
 from .scenario import scenario
 from .timing import loop_timing
 
-__all__ = ["analyze", "analyze_bag", "signal_summary", "SCHEMA", "parse_remap"]
+__all__ = ["analyze", "analyze_bag", "signal_summary", "applied_summary", "SCHEMA",
+           "parse_remap"]
 
 #: ``summary.json`` schema id.
 SCHEMA = "seatstack.analyze/1"
@@ -80,6 +81,27 @@ def signal_summary(d: RunData) -> dict:
     return out
 
 
+def applied_summary(d: RunData, path: Path) -> dict | None:
+    """The plant's own record (/seat/applied): steps per reason, the held fraction, the
+    longest run of non-fresh steps, and the physics re-simulated from it (None without the
+    record, e.g. a bag from another stack)."""
+    if not len(d.applied_why):
+        return None
+    from .resim import applied_counts, plant_from_run, resimulate, road_from_bag
+    out: dict = applied_counts(d)
+    out["held_fraction"] = _clean((out["steps"] - out["fresh"]) / max(1, out["steps"]))
+    out["resim_max_rel_error"] = out["resim_coverage"] = None
+    road = d.roles.get("road")
+    if road and d.state_stamp_ns.size > 1:
+        try:
+            run_dir = path if (path / "params.yaml").exists() else path.parent
+            res = resimulate(d, road_from_bag(d.path, road), plant_from_run(run_dir))
+            out["resim_max_rel_error"], out["resim_coverage"] = res.max_rel_error, res.coverage
+        except (BagError, ValueError) as exc:
+            out["resim_note"] = str(exc)
+    return out
+
+
 def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "bag"
 
@@ -125,6 +147,7 @@ def analyze_bag(path: str | Path, *, remap: dict | None = None, label: str | Non
         "aw_rms_monitor": cs["aw_rms_monitor"],
         "comfort": cs,
         "timing": timing.summary,
+        "applied": applied_summary(d, Path(path)),
         "signals": signal_summary(d),
         "message_counts": {"imu": int(d.accel.size), "state": int(d.state_stamp_ns.size),
                            "command": int(d.u.size), "tyre": int(d.tyre_force_n.size),
@@ -157,6 +180,7 @@ def _comparison(entries: list[dict]) -> dict:
             "duration_s": c["duration_s"],
             "u_max_abs": e["signals"]["u_max_abs"], "fa_max_abs_n": e["signals"]["fa_max_abs_n"],
             "latency_p99_ms": lat.get("p99"), "missing_samples": t["gaps"]["missing"],
+            "held_fraction": (e.get("applied") or {}).get("held_fraction"),
         })
     return {"reference": ref["label"],
             "reference_rule": "the first bag whose controller is 'passive', else the first bag",

@@ -115,6 +115,20 @@ def _timing_blocks(e: dict) -> list:
         out += [("table", head, pr),
                 ("p", "Latency: " + t["latency_definition"] + ". The plant's own view is in "
                  "its counters below.")]
+    ap = e.get("applied")
+    if ap:
+        rows = [[k, str(ap[k])] for k in ("steps", "fresh", "held", "passive", "refused",
+                                          "conflict", "longest_non_fresh")]
+        rows.append(["held fraction", _pct(ap["held_fraction"])])
+        if ap.get("resim_max_rel_error") is not None:
+            rows.append(["physics re-simulated from the record: max relative error",
+                         f"{ap['resim_max_rel_error']:.1e} over "
+                         f"{100 * ap['resim_coverage']:.1f} % of the steps"])
+        elif ap.get("resim_note"):
+            rows.append(["physics re-simulated from the record", ap["resim_note"]])
+        out += [("p", "What the plant applied, step by step (its own record, /seat/applied; "
+                 "the authority on held and passive steps, unlike the recorder's copy of the "
+                 "commands):"), ("table", ["steps", "value"], rows)]
     plant = t.get("plant")
     if plant:
         out += [("p", f"Plant counters (its last /diagnostics: \"{plant.get('status')}\"):"),
