@@ -193,6 +193,40 @@ def test_lockstep_equals_the_offline_engine_to_round_off(drives):
     assert run.metrics["aw_rms"][1][-1] == pytest.approx(ref.metrics.aw_rms, rel=0.01)
 
 
+def test_lockstep_under_a_cpu_hog_still_equals_the_offline_engine(tmp_path):
+    """Lockstep's promise holds whatever the load: four busy-loop processes on two cores
+    (twice the machine's cores, at normal priority), the same exact result."""
+    from seatstack.bench.runner import cpu_hog
+    d = tmp_path / "run"
+    p = subprocess.Popen([*SEATSTACK, "run", "--quiet", "--bag", str(d), "--road", "C",
+                          "--speed", "60", "--seed", "5", "--duration", "3", "--lockstep"],
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    hogs = []
+    try:
+        # the hogs start with the drive (start-up under them would only be slow)
+        log = d / "logs" / "seat_sim.log"
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline and p.poll() is None and not (
+                log.exists() and "graph complete: stepping" in log.read_text()):
+            time.sleep(0.1)
+        hogs = cpu_hog(2 * (os.cpu_count() or 1), 300)
+        out, _ = p.communicate(timeout=400)
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, out
+    run = load_run(d)
+    assert np.all(run.applied_age == 0) and len(run.applied_age) == 3000
+    sc = Scenario(road_class="C", speed_kmh=60, seed=5, controller="lqr", distance_m=None,
+                  duration_s=3.001)
+    ref = run_scenario(sc).trajectory
+    err = np.max(np.abs(run.x - ref.x) / np.max(np.abs(ref.x), axis=0))
+    assert err <= 1e-9, err
+
+
 @pytest.mark.parametrize("name", ["passive", "lqr"])
 def test_graph_agrees_with_offline_engine_within_3_percent(drives, name):
     """Real time: the comfort cost of missed deadlines. With u = 0 it is nil (exact physics).

@@ -82,6 +82,9 @@ _LAT_RING = 1 << 14
 #: lockstep: every this many steps the plant waits until its reliable readers have caught up
 #: (well below _SAMPLE_HISTORY, so a starved recorder never loses a sample)
 _LOCKSTEP_FLUSH_STEPS = 250
+#: ... waiting at most this long [s] (a reader that does not catch up in that time is dead or
+#: hung: the drive goes on, counted in lockstep_flush_timeouts, and that reader loses samples)
+_LOCKSTEP_FLUSH_S = 60.0
 
 
 class SimNode(Node):
@@ -138,7 +141,7 @@ class SimNode(Node):
                              cmd_received=0, cmd_nan=0, cmd_clamped=0, cmd_foreign=0,
                              cmd_late=0, cmd_frame=0, lost_contact_steps=0,
                              cmd_conflicts=0, conflict_steps=0, lockstep_timeouts=0,
-                             cmd_notices=0)
+                             lockstep_flush_timeouts=0, cmd_notices=0)
         self.fail_passive = False
         # optional timing record, preallocated (no allocation in the loop)
         n_rec = self.max_steps + 2 if (cfg["timing_file"] and self.max_steps) else 0
@@ -384,7 +387,8 @@ class SimNode(Node):
             if k % _LOCKSTEP_FLUSH_STEPS == 0:
                 # flow control: running faster than real time, a lagging recorder must not
                 # fall more than the publishers' history behind (samples would be lost)
-                flush_publishers(self._sample_pubs(), timeout_s=wait_s)
+                if flush_publishers(self._sample_pubs(), timeout_s=_LOCKSTEP_FLUSH_S):
+                    c["lockstep_flush_timeouts"] += 1
             if self.max_steps and k >= self.max_steps:
                 self._log_complete(k)
                 break
