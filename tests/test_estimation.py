@@ -168,6 +168,38 @@ def test_kf_step_is_the_textbook_update(kf_b100):
     np.testing.assert_allclose(xp, xp_ref, rtol=1e-12, atol=1e-15)
 
 
+def test_kf_step_applies_the_stroke_guard_it_is_given(kf_b100):
+    """The estimator path takes the node's stroke_limit_m and stroke_taper: before, kf_step
+    used the defaults whatever the node was set to, so a real seat (which must run on the
+    estimate) had no end-stop protection at the limit its operator set."""
+    from seat_control.controllers import stroke_guard
+    kd = kf_b100
+    K = gain_on_estimate(LQR, kd.n_states)
+    x_pred = np.zeros(kd.n_states)
+    x_pred[0], x_pred[2] = 0.0055, 0.0       # estimated stroke 5.5 mm, extending
+    K = K.copy()
+    K[:] = 0.0
+    K[1] = -10.0                            # u = +10 * z1dot: push further out
+    x_pred[1] = 0.05                        # -> u = 0.5 before the guard
+    y = kd.C @ x_pred                       # a measurement that confirms the prediction
+    xf_ref = x_pred + kd.M @ (y - kd.C @ x_pred)
+    u_free = saturate(-float(K @ xf_ref))
+    assert u_free > 0.3
+    for limit, taper in ((0.0, 0.8), (0.006, 0.8), (0.05, 0.8), (0.006, 0.5)):
+        xp, xf = x_pred.copy(), np.empty(kd.n_states)
+        u = kf_step(kd.A, kd.B, kd.C, kd.M, K, xp, y, xf, limit, taper)
+        want = stroke_guard(u_free, xf_ref[0] - xf_ref[2], limit, taper)
+        assert u == pytest.approx(want, abs=1e-12), (limit, taper)
+    # and the 6 mm limit really acts here: the command pushing on toward the end stop is
+    # cut (5.5 mm of 6: to (6 - 5.5) / (6 - 4.8) = 0.417), while the guard off passes it
+    cut = kf_step(kd.A, kd.B, kd.C, kd.M, K, x_pred.copy(), y, np.empty(kd.n_states), 0.006,
+                  0.8)
+    free = kf_step(kd.A, kd.B, kd.C, kd.M, K, x_pred.copy(), y, np.empty(kd.n_states), 0.0,
+                   0.8)
+    assert free == pytest.approx(u_free, abs=1e-12)
+    assert cut == pytest.approx((0.006 - 0.0055) / (0.006 * 0.2), abs=1e-3) and cut < free
+
+
 # ----------------------------------------------------------------------------- road model
 
 def test_road_shaping_filter_matches_iso8608():
@@ -218,6 +250,7 @@ def test_absolute_level_is_unobservable_with_a_random_walk_road():
     assert ob3.rank == acc_only.A.shape[0] - 1
 
 
+@pytest.mark.slow          # ~2 s of CPU (make check stays under a minute)
 def test_covariance_of_the_absolute_level_grows_without_a_corner():
     """Time-varying Kalman recursion over 20 s from a known start (class B, 100 km/h): with the
     random walk the std of z1 keeps growing (8.3, 21.8, 29.8, 33.2 mm at 5, 10, 15, 20 s:

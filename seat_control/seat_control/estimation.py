@@ -952,8 +952,9 @@ def kf_predict(A, B, x_filt, u, x_pred):
 
 
 @njit(cache=True)
-def kf_step(A, B, C, M, K, x_pred, y, x_filt):
-    """One control tick: update with ``y``, command ``u = sat(-K x_filt)``, predict. Returns u.
+def kf_step(A, B, C, M, K, x_pred, y, x_filt, stroke_limit_m=0.05, stroke_taper=0.8):
+    """One control tick: update with ``y``, command ``u = guard(sat(-K x_filt))``, predict.
+    Returns u.
 
     Parameters
     ----------
@@ -967,6 +968,9 @@ def kf_step(A, B, C, M, K, x_pred, y, x_filt):
         Measurement at step k, order and units of ``SensorSpec.sensors``.
     x_filt : (n,) float64, out
         x_hat[k|k] (the estimate the command was computed from).
+    stroke_limit_m, stroke_taper : float
+        The stroke guard of the full-state law (:func:`seat_control.controllers.stroke_guard`)
+        on the estimated stroke x_hat[0] - x_hat[2] [m]; ``stroke_limit_m`` 0 = off.
 
     Returns
     -------
@@ -982,7 +986,7 @@ def kf_step(A, B, C, M, K, x_pred, y, x_filt):
     if K.shape[0] != x_pred.shape[0]:
         raise EstimatorError("kf_step: K must have one gain per estimator state (n,)")
     kf_update(C, M, x_pred, y, x_filt)
-    u = feedback_command(K, x_filt)
+    u = feedback_command(K, x_filt, stroke_limit_m, stroke_taper)
     kf_predict(A, B, x_filt, u, x_pred)
     return u
 

@@ -119,8 +119,14 @@ class ControllerNode(Node):
                              imu_unmatched=0)
         self.last_stamp_ns = -1
         self.u_max_abs = 0.0
-        self._pending: dict[str, object] = {}
         self._lock = threading.Lock()
+        # one redesign worker; a parameter change only posts the newest configuration, so a
+        # burst of changes ends with the design of the last one, whatever the solve times
+        self._design_request: dict | None = None
+        self._design_wake = threading.Event()
+        self._designer = threading.Thread(target=self._redesign_worker, name="redesign",
+                                          daemon=True)
+        self._designer.start()
         self.add_on_set_parameters_callback(self._on_params)
         self.create_timer(1.0, self._publish_diagnostics)
         self._running = True
@@ -141,6 +147,7 @@ class ControllerNode(Node):
 
     def on_shutdown(self) -> None:
         self._running = False
+        self._design_wake.set()           # ends the redesign worker
         if self._thread.is_alive():
             self._thread.join(timeout=1.0)
         self.state_sub.destroy()
@@ -170,7 +177,7 @@ class ControllerNode(Node):
                 r = take()
                 if r is None:
                     break
-                if latest is not None and self.kf is not None:
+                if latest is not None and self.kf is not None and self._usable(latest):
                     self._kalman_skip(latest)   # the filter sees every sample, in order
                 latest, n = r[0], n + 1
             if latest is None:
@@ -267,7 +274,7 @@ class ControllerNode(Node):
         if not self._kalman_measure(msg):
             return 0.0
         return kf["step"](kf["A"], kf["B"], kf["C"], kf["M"], kf["K"], kf["x_pred"], kf["y"],
-                          kf["x_filt"])
+                          kf["x_filt"], self.stroke_limit_m, self.stroke_taper)
 
     @staticmethod
     def _design(cfg: dict):
@@ -291,8 +298,21 @@ class ControllerNode(Node):
             self._design_check(cfg)
         except StartupError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        threading.Thread(target=self._redesign, args=(cfg,), daemon=True).start()
+        with self._lock:
+            self._design_request = cfg
+        self._design_wake.set()
         return SetParametersResult(successful=True)
+
+    def _redesign_worker(self) -> None:
+        while True:
+            self._design_wake.wait()
+            if not self._running:
+                return
+            with self._lock:
+                cfg, self._design_request = self._design_request, None
+                self._design_wake.clear()
+            if cfg is not None:
+                self._redesign(cfg)
 
     def _design_check(self, cfg):
         # cheap validation in the callback (weights and plant); the ARE solve runs off-thread
@@ -311,15 +331,28 @@ class ControllerNode(Node):
             self.counters["redesign_failures"] += 1
             self.get_logger().error(f"redesign refused, keeping the old gain: {exc}")
             return
+        K = np.ascontiguousarray(law.K, dtype=float)
+        K_est = None
+        if self.kf is not None:
+            from seat_control.estimation import gain_on_estimate
+            K_est = np.ascontiguousarray(gain_on_estimate(K, self.kf["K"].shape[0]))
         with self._lock:
             self.cfg = cfg
             self.law = law
-            # one reference assignment: the state callback sees the old or the new gain
-            self.K = np.ascontiguousarray(law.K, dtype=float)
+            # one reference assignment each: the loop sees the old or the new gain, and the
+            # estimator path the same gain as the full-state path
+            self.K = K
+            if K_est is not None:
+                self.kf["K"] = K_est
             self.counters["redesigns"] += 1
         self.get_logger().info(f"redesigned {law.name}: K = {np.array2string(self.K, precision=4)}")
 
     # -------------------------------------------------------------- control
+    def _usable(self, msg: JointState) -> bool:
+        """Three joints with position, velocity and effort, in this seat's frame."""
+        return (len(msg.position) == 3 and len(msg.velocity) == 3 and len(msg.effort) >= 1
+                and msg.header.frame_id == self.cmd.header.frame_id)
+
     def _on_state(self, msg: JointState) -> None:
         c = self.counters
         c["states"] += 1
