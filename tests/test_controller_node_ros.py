@@ -77,3 +77,16 @@ def test_a_malformed_state_does_not_reach_the_filter(node_factory):
     ok.header.frame_id = node.cmd.header.frame_id
     ok.position, ok.velocity, ok.effort = [0.0] * 3, [0.0] * 3, [0.0] * 3
     assert node._usable(ok)
+
+
+def test_read_only_parameters_are_refused_and_dynamic_ones_act(node_factory):
+    from rclpy.parameter import Parameter
+    node = node_factory()
+    r = node.set_parameters([Parameter("state_timeout_s", value=0.5)])
+    assert not r[0].successful and "read-only" in r[0].reason
+    assert node.cfg["state_timeout_s"] == pytest.approx(0.010)
+    r = node.set_parameters([Parameter("stroke_limit_m", value=0.02)])
+    assert r[0].successful and node.stroke_limit_m == 0.02
+    r = node.set_parameters([Parameter("stroke_taper", value=2.0)])    # out of [0, 1]
+    assert not r[0].successful and "stroke_taper" in r[0].reason
+    assert node.stroke_taper == pytest.approx(0.8)

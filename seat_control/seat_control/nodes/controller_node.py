@@ -38,6 +38,9 @@ KALMAN_SUB = QosSpec("best_effort", "volatile", 50)
 
 _DESIGN_KEYS = ("controller", "y_max", "alpha", "delta", "K", "skyhook_c") + tuple(
     s.name for s in PLANT_PARAMS)
+#: parameters that may change at run time (the rest are read-only): a design key redesigns
+#: the gain, the stroke guard's limit and taper take effect at the next state
+_DYNAMIC_KEYS = _DESIGN_KEYS + ("stroke_limit_m", "stroke_taper")
 
 CONTROLLER_PARAMS = (
     ParamSpec("controller", "lqr", "control law", choices=CONTROLLERS),
@@ -87,7 +90,7 @@ def _stroke_m(msg) -> float:
 class ControllerNode(Node):
     def __init__(self) -> None:
         super().__init__("lqr_controller")
-        self.cfg = declare_params(self, CONTROLLER_PARAMS)
+        self.cfg = declare_params(self, CONTROLLER_PARAMS, dynamic=_DYNAMIC_KEYS)
         # the process part of the real-time settings (mlockall takes most of a second) before
         # the endpoints exist: the plant starts stepping once it sees them
         self._rt_applied = apply_rt_params(self, self.cfg, thread=False)
@@ -288,6 +291,17 @@ class ControllerNode(Node):
 
     def _on_params(self, params):
         from rcl_interfaces.msg import SetParametersResult
+        # rclpy calls this before declare_params' range check (the last callback added runs
+        # first): validate here too, then act
+        from seat_sim.nodes.common import reject_invalid
+        ok = reject_invalid(self, CONTROLLER_PARAMS, params)
+        if not ok.successful:
+            return ok
+        guard = {p.name: float(p.value) for p in params
+                 if p.name in ("stroke_limit_m", "stroke_taper")}
+        if guard:
+            self.stroke_limit_m = guard.get("stroke_limit_m", self.stroke_limit_m)
+            self.stroke_taper = guard.get("stroke_taper", self.stroke_taper)
         changes = {p.name: (list(p.value) if type(p.value).__name__ in ("array", "list", "tuple")
                             else p.value) for p in params if p.name in _DESIGN_KEYS}
         if not changes:

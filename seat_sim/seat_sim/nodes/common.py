@@ -45,11 +45,11 @@ def qos_profile(spec: QosSpec) -> QoSProfile:
     )
 
 
-def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
+def _descriptor(spec: ParamSpec, read_only: bool = True) -> ParameterDescriptor:
     desc = spec.description + (f" [{spec.unit}]" if spec.unit else "")
     if spec.choices:
         desc += f" (one of: {', '.join(spec.choices)})"
-    d = ParameterDescriptor(description=desc)
+    d = ParameterDescriptor(description=desc, read_only=read_only)
     if spec.kind is float and (spec.lo is not None or spec.hi is not None):
         d.floating_point_range = [FloatingPointRange(
             from_value=float(spec.lo if spec.lo is not None else -1e300),
@@ -61,13 +61,17 @@ def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
     return d
 
 
-def declare_params(node: Node, specs: Iterable[ParamSpec]) -> dict[str, object]:
+def declare_params(node: Node, specs: Iterable[ParamSpec],
+                   dynamic: Iterable[str] = ()) -> dict[str, object]:
     """Declare every spec on ``node`` and validate the values; return ``{name: value}``.
 
+    Every parameter is ``read_only`` (a change at run time is refused with rclpy's reason)
+    except those named in ``dynamic``: the node must act on a change of those.
     Raises :class:`StartupError` naming the parameter when a value (from a params file or
     ``-p``) is invalid, and when a params-file key is not declared by this node.
     """
     specs = tuple(specs)
+    dynamic = set(dynamic)
     out = {}
     for spec in specs:
         default = list(spec.default) if isinstance(spec.default, tuple) else spec.default
@@ -75,9 +79,10 @@ def declare_params(node: Node, specs: Iterable[ParamSpec]) -> dict[str, object]:
             if isinstance(default, list) and not default:
                 from rclpy.parameter import Parameter
                 p = node.declare_parameter(spec.name, Parameter.Type.DOUBLE_ARRAY,
-                                           _descriptor(spec))
+                                           _descriptor(spec, spec.name not in dynamic))
             else:
-                p = node.declare_parameter(spec.name, default, _descriptor(spec))
+                p = node.declare_parameter(spec.name, default,
+                                           _descriptor(spec, spec.name not in dynamic))
         except Exception as exc:  # rclpy raises several exception types here
             raise StartupError(f"{node.get_name()}: parameter {spec.name}: "
                                f"{str(exc).splitlines()[0]}") from None
