@@ -85,7 +85,7 @@ def read_accel_csv(path) -> AccelLog:
     """
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        text = p.read_text(encoding="utf-8-sig")   # a byte-order mark is not data
     except FileNotFoundError:
         raise ComfortInputError(f"{p}: file not found") from None
     except IsADirectoryError:
