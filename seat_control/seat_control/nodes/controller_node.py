@@ -100,11 +100,11 @@ class ControllerNode(Node):
         self.kf = self._design_kalman(self.cfg) if self.cfg["estimator"] == "kalman" else None
         self.stroke_limit_m = self.cfg["stroke_limit_m"]
         self.stroke_taper = self.cfg["stroke_taper"]
-        # 10 s of commands kept for reliable readers that fall behind (the recorder): with
+        # 1 s of commands kept for reliable readers that fall behind (the recorder): with
         # depth 10 a recorder stalled for 10 ms lost commands for good. The plant reads best
         # effort depth 1, so this does not queue anything on the control path.
         q = qos_profile(CONTROL_PUB)
-        q.depth = 10000
+        q.depth = 1000
         self.pub = self.create_publisher(Vector3Stamped, TOPICS.command, q)
         self.diag = Diagnostics(self)
         # the loop thread waits on the state subscription itself (see seat_sim polling.py):

@@ -77,7 +77,7 @@ SIM_PARAMS = PLANT_PARAMS + (
 ) + RT_PARAMS
 
 _ROAD_RING = 1 << 17  # samples of road kept (131 s at 1 kHz)
-_SAMPLE_HISTORY = 10000  # samples each 1 kHz publisher keeps for reliable readers (10 s)
+_SAMPLE_HISTORY = 2000  # samples each 1 kHz publisher keeps for reliable readers (2 s)
 _LAT_RING = 1 << 14
 #: lockstep: every this many steps the plant waits until its reliable readers have caught up
 #: (well below _SAMPLE_HISTORY, so a starved recorder never loses a sample)
@@ -103,8 +103,11 @@ class SimNode(Node):
 
         # The sample topics keep _SAMPLE_HISTORY samples for reliable readers that fall behind
         # (a starved recorder): a reader stalled for longer than the history loses samples for
-        # good, because the writer no longer holds them when the reader asks again (2 s was
-        # too short on a loaded 2-core machine). About 3 MB per topic.
+        # good, because the writer no longer holds them when the reader asks again. Not more:
+        # with a reader that does not acknowledge (SIGKILLed, until its lease ends), every
+        # publish on a full history walks that reader's pending changes (Fast DDS
+        # ReaderProxy::change_has_been_removed): with 10000 the plant's loop thread took 70 %
+        # of a core and its executor 100 % in the fault suite.
         q = qos_profile(RECORDED_PUB)
         q.depth = _SAMPLE_HISTORY
         self.pub_imu = self.create_publisher(Imu, TOPICS.imu, q)
