@@ -1,4 +1,4 @@
-# Two commands on a fresh clone:  make run   /   make test
+# Two commands on a fresh clone:  make run   /   make test   (make check: the quick unit tier)
 # Both create .venv from requirements.txt on first use.
 PYTHON ?= python3
 VENV   := .venv
@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 PKGS   := road_profile seat_sim seat_control ros2_ws/src/seatstack .
 SETUPS := road_profile/setup.py seat_sim/setup.py seat_control/setup.py ros2_ws/src/seatstack/setup.py pyproject.toml
 
-.PHONY: run test study bench venv clean
+.PHONY: run test check study bench venv clean
 
 $(STAMP): requirements.txt $(SETUPS)
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -22,9 +22,14 @@ venv: $(STAMP)
 run: $(STAMP)
 	$(VENV)/bin/seatstack run
 
-## make test: the whole suite (unit + real-process ROS 2 integration tests)
+## make test: the whole suite (unit + real-process ROS 2 integration tests); what .ci/run calls
 test: $(STAMP)
 	$(PY) -m pytest --durations=15
+
+## make check: the unit tier, under a minute: no test marked ros (node processes, DDS) or
+## slow (CLI subprocesses, colcon, the study); an unmarked test that starts a process fails
+check: $(STAMP)
+	$(PY) -m pytest -m "not ros and not slow" -q
 
 ## make study: the offline reproduction of the paper's study into out/study
 study: $(STAMP)

@@ -4,9 +4,17 @@ Every test run gets its own ROS 2 domain (ROS_DOMAIN_ID derived from the pid, in
 localhost-only discovery, set in this process's environment before rclpy is imported, so
 every child process inherits it. Use the ``procs`` fixture to start node processes: each gets
 its own process group and is killed at teardown, so no process outlives a test.
+
+Tiers (docs/testing.md): a test that starts any child process (node, CLI, colcon, emulator,
+``python -c``) carries the ``ros`` or ``slow`` marker, so ``make check`` (``-m "not ros and
+not slow"``) starts none. ``ProcessGuard`` below enforces it: in a test without either marker,
+every way of starting a process fails the test, its fixtures' setup and teardown included.
 """
 from __future__ import annotations
 
+import _posixsubprocess
+import multiprocessing.process
+import multiprocessing.util
 import os
 import queue
 import random
@@ -15,6 +23,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 
 import pytest
 
@@ -107,6 +116,106 @@ class ProcessGroup:
                 p.wait(2)
             except subprocess.TimeoutExpired:
                 pass
+
+
+# -- the tier guard -----------------------------------------------------------------------------
+#: the markers that allow a test to start child processes
+PROCESS_MARKERS = ("ros", "slow")
+GUARD_MESSAGE = "unmarked test started a process: mark it ros or slow"
+
+
+def _first_arg(index: int) -> Callable[..., str]:
+    return lambda *a, **k: repr(a[index]) if len(a) > index else ""
+
+
+#: (object, attribute, how to show the call): every way this interpreter starts a process.
+#: subprocess (run, Popen, check_output, os.popen, asyncio) goes through Popen._execute_child
+#: and _posixsubprocess.fork_exec; os.spawn*, pty.fork and multiprocessing's fork start method
+#: through os.fork/os.forkpty; multiprocessing's spawn/forkserver methods and its resource
+#: tracker through util.spawnv_passfds; Process.start (Pool, ProcessPoolExecutor) is caught
+#: before any of these. os.exec* would replace the pytest process itself.
+_SPAWNERS: list[tuple[object, str, Callable[..., str]]] = [
+    (subprocess.Popen, "_execute_child", _first_arg(1)),
+    (subprocess, "_fork_exec", _first_arg(0)),
+    (_posixsubprocess, "fork_exec", _first_arg(0)),
+    (multiprocessing.process.BaseProcess, "start", lambda self, *a, **k: repr(self)),
+    (multiprocessing.util, "spawnv_passfds", _first_arg(0)),
+    (os, "system", _first_arg(0)),
+    (os, "fork", _first_arg(0)),
+    (os, "forkpty", _first_arg(0)),
+    (os, "posix_spawn", _first_arg(0)),
+    (os, "posix_spawnp", _first_arg(0)),
+    *((os, name, _first_arg(1 if name.startswith("spawn") else 0))
+      for name in ("spawnv", "spawnve", "spawnvp", "spawnvpe", "spawnl", "spawnle", "spawnlp",
+                   "spawnlpe", "execv", "execve", "execvp", "execvpe", "execl", "execle",
+                   "execlp", "execlpe")),
+]
+
+
+class ProcessStartedError(AssertionError):
+    """Raised (and reported) when a test without a process marker starts a process."""
+
+
+class ProcessGuard:
+    """Pytest plugin: for a test marked neither ``ros`` nor ``slow``, each of its three phases
+    (setup, with the module- and session-scoped fixtures it is the first to use; call;
+    teardown) runs with every entry of _SPAWNERS replaced (pytest's MonkeyPatch) by a function
+    that raises ProcessStartedError naming the test. The phase fails even if the code under
+    test caught the error."""
+
+    @staticmethod
+    def allowed(item: pytest.Item) -> bool:
+        return any(item.get_closest_marker(m) is not None for m in PROCESS_MARKERS)
+
+    def _guarded(self, item: pytest.Item):
+        if self.allowed(item):
+            return (yield)
+        seen: list[str] = []
+
+        def refusal(owner: object, name: str, show: Callable[..., str]) -> Callable[..., None]:
+            where = getattr(owner, "__name__", type(owner).__name__)
+
+            def refuse(*args, **kwargs) -> None:
+                try:
+                    what = show(*args, **kwargs)
+                except Exception:        # never let the description hide the refusal
+                    what = "..."
+                msg = f"{item.nodeid}: {GUARD_MESSAGE} ({where}.{name}({what}))"
+                seen.append(msg)
+                raise ProcessStartedError(msg)
+            return refuse
+
+        with pytest.MonkeyPatch.context() as mp:
+            for owner, name, show in _SPAWNERS:
+                if hasattr(owner, name):
+                    mp.setattr(owner, name, refusal(owner, name, show))
+            try:
+                result = yield
+            except ProcessStartedError:
+                raise
+            except BaseException as exc:
+                if seen:                  # the refusal was caught and something else failed
+                    raise ProcessStartedError(seen[0]) from exc
+                raise
+        if seen:                          # the refusal was caught and the test went on
+            raise ProcessStartedError(seen[0])
+        return result
+
+    @pytest.hookimpl(wrapper=True)
+    def pytest_runtest_setup(self, item: pytest.Item):
+        return (yield from self._guarded(item))
+
+    @pytest.hookimpl(wrapper=True)
+    def pytest_runtest_call(self, item: pytest.Item):
+        return (yield from self._guarded(item))
+
+    @pytest.hookimpl(wrapper=True)
+    def pytest_runtest_teardown(self, item: pytest.Item, nextitem: pytest.Item | None):
+        return (yield from self._guarded(item))
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.pluginmanager.register(ProcessGuard(), "seatstack_process_guard")
 
 
 @pytest.fixture

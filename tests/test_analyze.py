@@ -282,6 +282,7 @@ def test_fast_decoder_many_layouts_falls_back_per_message(tmp_path):
     assert d.columns["az"].tolist() == [float(i) for i in range(n)] and len(d.frames) == n
 
 
+@pytest.mark.ros
 def test_load_run_fast_equals_rclpy_on_a_recorded_run(recorded_run):
     fast, ref = load_run(recorded_run), load_run(recorded_run, fast=False)
     assert fast.accel.size > 1000
@@ -295,6 +296,7 @@ def test_load_run_fast_equals_rclpy_on_a_recorded_run(recorded_run):
 
 
 # -- the analysis -------------------------------------------------------------------------
+@pytest.mark.ros
 def test_analyze_recorded_run_and_comparison(recorded_run, passive_run, tmp_path, capsys):
     out = tmp_path / "out"
     code, stdout, err = analyze(recorded_run, passive_run, "--out", out, capsys=capsys)
@@ -428,6 +430,7 @@ def _copy_graph(run: Path, dst: Path) -> Path:
     return next(dst.glob("*.mcap"))
 
 
+@pytest.mark.ros
 def test_truncated_mcap(recorded_run, tmp_path, capsys):
     mcap = _copy_graph(recorded_run, tmp_path / "bag")
     data = mcap.read_bytes()
@@ -437,6 +440,7 @@ def test_truncated_mcap(recorded_run, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("where", [0.5, 0.93])
+@pytest.mark.ros
 def test_corrupt_chunk_in_mcap(recorded_run, tmp_path, capsys, where):
     """48 bytes inverted inside the records of a chunk holding accelerometer samples (footer
     and indexes intact): the chunk's CRC (or the record check) catches it. Inverted, not
@@ -473,6 +477,7 @@ def test_empty_bag(tmp_path, capsys):
     _one_error(capsys, code, "holds no messages")
 
 
+@pytest.mark.ros
 def test_remapped_topic_of_the_wrong_type(recorded_run, tmp_path, capsys):
     code = cli_main(["analyze", str(recorded_run), "--out", str(tmp_path / "o"),
                      "--topic", "imu=/seat/state"])
@@ -480,6 +485,7 @@ def test_remapped_topic_of_the_wrong_type(recorded_run, tmp_path, capsys):
                "expected sensor_msgs/msg/Imu")
 
 
+@pytest.mark.ros
 def test_bad_topic_arguments(recorded_run, tmp_path, capsys):
     code = cli_main(["analyze", str(recorded_run), "--out", str(tmp_path / "o"),
                      "--topic", "imu"])
@@ -494,6 +500,7 @@ def test_path_that_does_not_exist(tmp_path, capsys):
     _one_error(capsys, code, "does not exist")
 
 
+@pytest.mark.ros
 def test_out_not_writable(recorded_run, tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("x")

@@ -256,6 +256,7 @@ def test_at_least_25_malformed_inputs_are_covered():
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
+@pytest.mark.ros
 def test_malformed_input_gives_one_exact_error_line(results, case):
     cid, _argv, rc, line = case
     r = results[cid]
@@ -274,6 +275,7 @@ def test_malformed_input_gives_one_exact_error_line(results, case):
 
 
 @pytest.mark.parametrize("case", ARGPARSE_CASES, ids=[c[0] for c in ARGPARSE_CASES])
+@pytest.mark.ros
 def test_option_syntax_errors_give_one_error_line_too(results, case):
     cid, _argv, rc, line = case
     r = results[cid]

@@ -34,12 +34,14 @@ def built(tmp_path_factory):
     ("road_profile", "road_profile_node"),
     ("seatstack", "recorder"),
 ])
+@pytest.mark.slow
 def test_executables_install_to_lib_pkg(built, pkg, exe):
     assert (built / pkg / "lib" / pkg / exe).is_file()
     # the ament index marks the package, as `ros2 pkg list` reads it
     assert (built / pkg / "share" / "ament_index" / "resource_index" / "packages" / pkg).exists()
 
 
+@pytest.mark.slow
 def test_launch_file_and_params_are_installed(built):
     share = built / "seatstack" / "share" / "seatstack"
     launch = (share / "launch" / "seatstack.launch.py").read_text()
@@ -50,6 +52,8 @@ def test_launch_file_and_params_are_installed(built):
     assert (share / "config" / "seatstack.yaml").is_file()
 
 
+@pytest.mark.slow
+@pytest.mark.ros
 def test_installed_node_runs_and_refuses_a_bad_parameter(built):
     site = sorted(str(p) for p in built.glob("*/lib/python3.*/site-packages"))
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(site))

@@ -58,6 +58,17 @@ def test_read_whitespace_no_header_comments_and_blank_lines(tmp_path):
     assert log.accel_m_s2.size == 200 and log.fs_hz == pytest.approx(100.0)
 
 
+def test_read_headerless_log_with_a_byte_order_mark_keeps_its_first_row(tmp_path):
+    """Spreadsheet exports start with a UTF-8 byte-order mark; read as plain utf-8 it glued
+    onto the first number, which then looked like a header, and the first sample was lost."""
+    rows = good_rows()
+    p = tmp_path / "bom.csv"
+    p.write_bytes(b"\xef\xbb\xbf" + "\n".join(rows).encode() + b"\n")
+    log = read_accel_csv(p)
+    assert log.accel_m_s2.size == 200 and log.time_s[0] == 0.0
+    assert log.accel_m_s2[0] == pytest.approx(float(rows[0].split(",")[1]))
+
+
 def test_read_accepts_jitter_within_1_percent(tmp_path):
     t = np.arange(2000) / FS_HZ
     t[1:-1] += 0.004e-3 * np.sin(np.arange(1, 1999))  # up to 0.8 % of a step
@@ -196,6 +207,7 @@ def cli_runs(tmp_path_factory):
     return results
 
 
+@pytest.mark.slow
 def test_subprocess_json(cli_runs):
     rc, out, err = cli_runs["json"]
     assert rc == 0, err
@@ -213,6 +225,7 @@ def test_subprocess_json(cli_runs):
     assert d["fs_hz"] == 1000.0
 
 
+@pytest.mark.slow
 def test_subprocess_bad_input_is_one_error_line(cli_runs):
     rc, out, err = cli_runs["nan"]
     assert rc == 2

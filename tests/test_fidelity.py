@@ -132,6 +132,7 @@ def test_b_road_active_seat_is_comfortable_even_at_120_kmh():
                 assert classify(aw) == ["comfortable"], (ctrl, v, seed, aw)
 
 
+@pytest.mark.slow          # ~2 s of CPU (make check stays under a minute)
 def test_c_road_comfort_onsets_match_the_paper_with_the_printed_gain():
     # "For the C-road class, the driver gets fairly uncomfortable for the passive seat at
     # 50 km/h, while he feels a little uncomfortable for the active seat at 63 km/h."

@@ -342,6 +342,7 @@ class Host:
         raise AssertionError("the emulator did not finish its drive")
 
 
+@pytest.mark.slow
 def test_emulator_physics_road_commands_and_watchdog(tmp_path):
     """Passive start equals the offline plant on the road_profile road bit for bit; force
     setpoints become u = F / k_a, limited to [-1, 1]; NaN and future commands are refused;
@@ -446,6 +447,7 @@ def test_emulator_physics_road_commands_and_watchdog(tmp_path):
     assert s["watchdog_trips"] == final.watchdog_trips and s["steps"] == 1400
 
 
+@pytest.mark.slow
 def test_emulator_on_a_pty_with_garbage_and_corruption(tmp_path):
     """The serial path end to end: the emulator creates a pty; garbage between frames is
     skipped without losing a frame; corrupted frames are CRC errors and sequence gaps."""
@@ -488,6 +490,7 @@ def test_emulator_on_a_pty_with_garbage_and_corruption(tmp_path):
     assert host.tracker.lost >= st.crc_errors - 2
 
 
+@pytest.mark.slow
 def test_emulator_refuses_bad_arguments_with_one_line():
     cases = [(["--plant", "m1=-3"], "parameter m1"),
              (["--transport", "serial", "--device", "/nonexistent/tty"],

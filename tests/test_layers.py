@@ -18,6 +18,7 @@ CORE = [
 
 
 @pytest.mark.parametrize("module", CORE)
+@pytest.mark.slow
 def test_core_module_does_not_import_rclpy(module):
     code = f"import sys, {module}; print('rclpy' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -26,6 +27,7 @@ def test_core_module_does_not_import_rclpy(module):
     assert out.stdout.strip() == "False", f"{module} pulls in rclpy"
 
 
+@pytest.mark.ros
 def test_polling_seam_matches_rclpy(ros_domain_id):
     import time
 
@@ -58,6 +60,7 @@ def test_polling_seam_matches_rclpy(ros_domain_id):
         rclpy.shutdown()
 
 
+@pytest.mark.ros
 def test_unknown_override_seam_matches_rclpy(ros_domain_id):
     import rclpy
 

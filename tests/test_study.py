@@ -58,6 +58,7 @@ def test_passive_response_matches_frequency_domain_prediction():
     assert np.mean(accs) == pytest.approx(var_pred, rel=0.12)
 
 
+@pytest.mark.slow
 def test_study_cli_writes_results_json(tmp_path):
     out = tmp_path / "study"
     p = subprocess.run([*SEATSTACK, "study", "--out", str(out), "--classes", "B,D",
@@ -90,6 +91,7 @@ def test_study_cli_writes_results_json(tmp_path):
     (["--controller", "pid"], "--controller must be one of"),
     (["--seeds", "x"], "--seeds"),
 ])
+@pytest.mark.slow
 def test_study_bad_input_is_one_line_error(tmp_path, args, match):
     p = subprocess.run([*SEATSTACK, "study", "--out", str(tmp_path / "o"), "--quiet",
                         "--no-figures", *args], capture_output=True, text=True, timeout=120)
@@ -99,6 +101,7 @@ def test_study_bad_input_is_one_line_error(tmp_path, args, match):
     assert len(lines) == 1 and lines[0].startswith("ERROR:") and match in lines[0], p.stderr
 
 
+@pytest.mark.slow
 def test_gains_json(tmp_path):
     p = subprocess.run([*SEATSTACK, "gains", "--json"], capture_output=True, text=True,
                        timeout=60)
@@ -108,6 +111,7 @@ def test_gains_json(tmp_path):
     assert all(re < 0 for re, _ in doc["poles"]) and len(doc["poles"]) == 7
 
 
+@pytest.mark.slow
 def test_study_estimation_comparison(tmp_path):
     out = tmp_path / "s"
     p = subprocess.run([*SEATSTACK, "study", "--out", str(out), "--classes", "B", "--distance",
