@@ -7,15 +7,25 @@ the start of the drive (``header.stamp`` is zero: times are drive-relative). Chu
 ``lead_s`` ahead of real time with reliable, transient-local QoS, so the plant never waits
 and a late subscriber still gets the start of the drive. The samples are exactly those of
 the offline engine for the same road and seed (both call road_time_series).
+
+CPU (the node shares a 2-core machine with the 1 kHz loop): the samples are computed in
+blocks of ``_BLOCK_S`` of drive with one vectorised road_time_series call, and each block's
+chunks are encoded to CDR at once with numpy into a fixed template (every full chunk has the
+same layout), then published as serialized bytes, so no Python message object is built per
+chunk or per point. One timer (``_TICK_S``, 100 ms) publishes the chunks that came due since
+the last tick (10 of 10 ms: the chunks stay small, so the plant never deserialises more than
+10 points at a time) in a burst, and the diagnostics once a second. Each executor wake-up
+costs 0.5-1 ms of CPU on the 2-core bench box, a publish 0.1-0.2 ms.
 """
 from __future__ import annotations
 
 import math
+import struct
 import time
 
-from builtin_interfaces.msg import Duration
+import numpy as np
 from rclpy.node import Node
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import JointTrajectory
 
 from road_profile.csv_road import MeasuredRoad
 from road_profile.synthesis import RoadSpec, SyntheticRoad
@@ -25,7 +35,13 @@ from seat_sim.nodes.common import (OK, Diagnostics, StartupError, apply_rt_param
                                    declare_params, qos_profile, run_node)
 from seat_sim.paramspec import RT_PARAMS, ParamSpec
 
-__all__ = ["RoadNode", "ROAD_PARAMS", "main"]
+__all__ = ["RoadNode", "ROAD_PARAMS", "ChunkEncoder", "main"]
+
+#: Drive time computed (and encoded) at once [s]: 10 s = 10,000 samples at 1 kHz, ~20 ms.
+_BLOCK_S = 10.0
+#: Longest period of the publishing timer [s]; the chunks that came due go out in a burst.
+_TICK_S = 0.1
+_DIAG_PERIOD_NS = 1_000_000_000
 
 _DEFAULT = RoadSpec()
 
@@ -79,36 +95,48 @@ class RoadNode(Node):
             raise StartupError(f"road_profile: {exc}") from None
         self.n_total = n_total
         self.chunk = max(1, int(round(cfg["chunk_s"] / self.dt_s)))
+        self.dt_ns = int(round(self.dt_s * 1e9))
+        self.encoder = ChunkEncoder(self.dt_ns)
+        self.block_chunks = max(1, int(round(_BLOCK_S / (self.chunk * self.dt_s))))
+        self._block: list[bytes] = []     # encoded chunks of the current block
+        self._block_k0 = 0                # sample index of its first chunk
         self.pub = self.create_publisher(JointTrajectory, TOPICS.road, qos_profile(ROAD_QOS))
         self.diag = Diagnostics(self)
         self.next_k = 0
         self.t_start = time.monotonic()
-        self.create_timer(min(0.05, cfg["chunk_s"] / 2), self._tick)
-        self.create_timer(1.0, self._publish_diagnostics)
+        self._next_diag_ns = 0
+        # one timer for the chunks and the diagnostics (each timer is a wake-up of the
+        # executor, whose Python overhead is most of this node's CPU)
+        self.create_timer(min(_TICK_S, max(cfg["chunk_s"] / 2, cfg["lead_s"] / 4)), self._tick)
         self.get_logger().info(f"road: {self.road.describe()} at {cfg['speed_kmh']:g} km/h, "
                                f"{'unbounded' if n_total is None else n_total} samples")
         self._tick()
 
     def _tick(self) -> None:
         horizon = int((time.monotonic() - self.t_start + self.cfg["lead_s"]) / self.dt_s)
+        publish = self.pub.publish
         while self.next_k <= horizon and (self.n_total is None or self.next_k < self.n_total):
-            n = self.chunk if self.n_total is None else min(self.chunk, self.n_total - self.next_k)
-            self.pub.publish(self._chunk(self.next_k, n))
-            self.next_k += n
+            i = (self.next_k - self._block_k0) // self.chunk
+            if i >= len(self._block):
+                self._encode_block(self.next_k)
+                i = 0
+            publish(self._block[i])
+            self._block[i] = b""          # published: the DDS history keeps it
+            self.next_k += self.chunk if self.n_total is None else min(
+                self.chunk, self.n_total - self.next_k)
+        now_ns = time.monotonic_ns()
+        if now_ns >= self._next_diag_ns:
+            self._next_diag_ns = now_ns + _DIAG_PERIOD_NS
+            self._publish_diagnostics()
 
-    def _chunk(self, k0: int, n: int) -> JointTrajectory:
+    def _encode_block(self, k0: int) -> None:
+        """Compute and encode the chunks of samples ``k0 ..`` (one block, or to the end)."""
+        n = self.block_chunks * self.chunk
+        if self.n_total is not None:
+            n = min(n, self.n_total - k0)
         z = road_time_series(self.road, self.cfg["speed_kmh"], self.dt_s, n, start_index=k0)
-        msg = JointTrajectory()
-        msg.joint_names = ["road"]
-        dt_ns = int(round(self.dt_s * 1e9))
-        pts = []
-        for i in range(n):
-            t = (k0 + i) * dt_ns
-            pts.append(JointTrajectoryPoint(
-                positions=[float(z[i])],
-                time_from_start=Duration(sec=t // 1_000_000_000, nanosec=t % 1_000_000_000)))
-        msg.points = pts
-        return msg
+        self._block = self.encoder.encode(z, k0, self.chunk)
+        self._block_k0 = k0
 
     def _publish_diagnostics(self) -> None:
         c = self.cfg
@@ -118,6 +146,103 @@ class RoadNode(Node):
             "speed_kmh": c["speed_kmh"], "dt_s": self.dt_s, "samples_published": self.next_k,
             "samples_total": self.n_total if self.n_total is not None else "unbounded",
             "road_csv": c["road_csv"]})
+
+
+class ChunkEncoder:
+    """CDR of /road/profile chunks (trajectory_msgs/JointTrajectory), many at once.
+
+    A chunk is ``header`` (zero stamp, empty frame), ``joint_names = ["road"]`` and one
+    point per sample with ``positions = [zeta_k]``, empty velocities, accelerations and
+    effort, and ``time_from_start = k dt``. All chunks of ``n`` points have the same byte
+    layout, so a template is serialised once per ``n`` by rclpy and the values are written
+    into copies of it with numpy. ``tests/test_road.py`` checks the bytes against
+    ``rclpy.serialization`` both ways.
+
+    Parameters
+    ----------
+    dt_ns : int
+        Sample period [ns].
+    """
+
+    def __init__(self, dt_ns: int) -> None:
+        self.dt_ns = int(dt_ns)
+        self._templates: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    @staticmethod
+    def template(n: int) -> tuple[bytes, list[int], list[int]]:
+        """CDR of an ``n``-point chunk (rclpy's own serializer, not a hand-written one) and
+        the byte offsets of each point's ``positions[0]`` (float64) and
+        ``time_from_start.sec`` (int32, nanosec follows).
+
+        The offsets are found, not computed: the template is serialised once with a distinct
+        sentinel in every field that varies, and each sentinel is located in the bytes.
+        """
+        from builtin_interfaces.msg import Duration
+        from rclpy.serialization import serialize_message
+        from trajectory_msgs.msg import JointTrajectoryPoint
+        msg = JointTrajectory()
+        msg.joint_names = ["road"]
+        marks = [(float(1e300 * (1 + i)), 0x7A000000 + i, 0x7B000000 + i) for i in range(n)]
+        msg.points = [JointTrajectoryPoint(positions=[z], time_from_start=Duration(
+            sec=sec, nanosec=ns)) for z, sec, ns in marks]
+        raw = serialize_message(msg)
+        pos, secs = [], []
+        for z, sec, ns in marks:
+            pz = raw.find(struct.pack("<d", z))
+            ps = raw.find(struct.pack("<iI", sec, ns))
+            if pz < 0 or ps < 0 or raw.count(struct.pack("<d", z)) != 1:
+                raise RuntimeError("JointTrajectory's CDR layout is not the one expected "
+                                   "(little-endian, fixed point layout)")
+            pos.append(pz)
+            secs.append(ps)
+        # serialize_message over-allocates its buffer: the message ends with the last
+        # point's time_from_start; the padding after the two strings is left as rclpy wrote
+        # it (CDR readers skip padding)
+        tpl = bytearray(raw[:secs[-1] + 8])
+        for at in pos:
+            tpl[at:at + 8] = bytes(8)
+        for at in secs:
+            tpl[at:at + 8] = bytes(8)
+        return bytes(tpl), pos, secs
+
+    def encode(self, z_m: np.ndarray, k0: int, chunk: int) -> list[bytes]:
+        """Chunks of ``chunk`` samples (the last one may be shorter) of the road samples
+        ``z_m`` [m], whose first sample has index ``k0``: one ``bytes`` per chunk."""
+        z = np.asarray(z_m, dtype="<f8")
+        n_full = z.size // chunk
+        out: list[bytes] = []
+        if n_full:
+            rows = self._fill(z[:n_full * chunk].reshape(n_full, chunk), k0, chunk)
+            out.extend(r.tobytes() for r in rows)
+        rest = z.size - n_full * chunk
+        if rest:
+            rows = self._fill(z[n_full * chunk:].reshape(1, rest), k0 + n_full * chunk, chunk)
+            out.append(rows[0].tobytes())
+        return out
+
+    def _fill(self, z: np.ndarray, k0: int, chunk: int) -> np.ndarray:
+        m, n = z.shape
+        t = self._templates.get(n)
+        if t is None:
+            raw, pos, sec = self.template(n)
+            t = self._templates[n] = (np.frombuffer(raw, np.uint8), np.array(pos),
+                                      np.array(sec))
+        tpl, pos, sec = t
+        rows = np.tile(tpl, (m, 1))
+        k = k0 + chunk * np.arange(m, dtype=np.int64)[:, None] + np.arange(n, dtype=np.int64)
+        t_ns = k * self.dt_ns
+        s, ns = np.divmod(t_ns, 1_000_000_000)
+        for i in range(n):
+            rows[:, pos[i]:pos[i] + 8] = _bytes_of(z[:, i], "<f8")
+            rows[:, sec[i]:sec[i] + 4] = _bytes_of(s[:, i], "<i4")
+            rows[:, sec[i] + 4:sec[i] + 8] = _bytes_of(ns[:, i], "<u4")
+        return rows
+
+
+def _bytes_of(values: np.ndarray, dtype: str) -> np.ndarray:
+    """(m,) values as an (m, itemsize) uint8 array of their little-endian bytes."""
+    a = np.ascontiguousarray(values, dtype=dtype)
+    return a.view(np.uint8).reshape(a.size, a.itemsize)
 
 
 def main(args=None) -> int:

@@ -6,14 +6,23 @@ publishes, as std_msgs/Float64 for plotting: /comfort/aw (each weighted sample),
 ``publish_rate_hz``: /comfort/running_rms (tau = 1 s), /comfort/aw_rms (cumulative),
 /comfort/mtvv, /comfort/vdv, /comfort/crest_factor; plus the comfort labels, A(8) and the
 input checks on /diagnostics. With ``bag_dir`` set it also logs what it publishes to its own
-rosbag2 MCAP. Bad samples (NaN/Inf, wrong frame, stamps backwards or in the future) are
-dropped and counted, never weighted.
+rosbag2 MCAP. Bad samples (NaN/Inf, wrong frame, stamps backwards or in the future,
+undecodable bytes) are dropped and counted, never weighted.
+
+CPU (the node shares a 2-core machine with the 1 kHz loop): one timer (``_DRAIN_S``, at
+most 100 ms) takes every pending IMU sample as raw CDR bytes (no Python message objects),
+decodes the stamps and ``linear_acceleration.z`` of the whole batch with numpy at the byte
+offsets of its layout (:mod:`seatstack.analysis.cdr`, the analysis' decoder), runs the input
+checks on the batch as array operations, and weights it in one
+:meth:`~seat_control.comfort.StreamingComfort.push_block`; the same tick publishes the
+metrics when due (``publish_rate_hz``) and the diagnostics once a second.
 """
 from __future__ import annotations
 
 import math
 import time
 
+import numpy as np
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu
@@ -49,6 +58,173 @@ MONITOR_PARAMS = (
 ) + RT_PARAMS
 
 _METRIC_TOPICS = ("running_rms", "aw_rms", "mtvv", "vdv", "crest_factor")
+#: Longest time between two drains of the IMU queue [s] (100 samples at 1 kHz; the DDS
+#: queue holds RECORDED_SUB.depth = 2000).
+_DRAIN_S = 0.1
+_DIAG_PERIOD_S = 1.0
+#: Most samples one drain takes (more stay queued for the next tick).
+_DRAIN_LIMIT = 5000
+_IMU_TYPE = "sensor_msgs/msg/Imu"
+#: Distinct byte layouts (frame ids) remembered between batches.
+_MAX_LAYOUTS = 8
+
+
+class ImuBatchDecoder:
+    """``header.stamp`` [ns], ``linear_acceleration.z`` and the frame of raw CDR Imu messages.
+
+    Uses the layouts of :mod:`seatstack.analysis.cdr`: a message is walked once per byte
+    layout (its frame id decides it), and every message of a batch with that layout has its
+    fields read at the same offsets, vectorised. The layouts are remembered across batches,
+    so a steady stream costs a few numpy calls per batch.
+    """
+
+    def __init__(self) -> None:
+        from seatstack.analysis import cdr   # the analysis' CDR layouts (no rclpy)
+        self._cdr = cdr
+        self._layouts: list = []              # (layout, its key words), newest first
+
+    def decode(self, datas: list[bytes]):
+        """Decode a batch.
+
+        Returns
+        -------
+        stamp_ns : (n,) int64 ndarray
+        az_m_s2 : (n,) float64 ndarray
+            NaN for an undecodable message.
+        frame : (n,) object ndarray of str or None
+            ``header.frame_id``; None for an undecodable message (too short, not plain CDR).
+        """
+        cdr = self._cdr
+        n = len(datas)
+        sizes = np.fromiter(map(len, datas), dtype=np.int64, count=n)
+        starts = np.zeros(n, dtype=np.int64)
+        np.cumsum(sizes[:-1], out=starts[1:])
+        buf = np.frombuffer(b"".join(datas), dtype=np.uint8)
+        if self._layouts and n:                   # the usual batch: one known layout
+            lay, words = self._layouts[0]
+            if sizes.min() == sizes.max() == lay.size and all(
+                    (cdr.read_at(buf, starts + off, dt) == value).all()
+                    for off, dt, value in words):
+                stamp, az = self._fields(buf, starts, lay)
+                frame = np.empty(n, dtype=object)
+                frame.fill(lay.frame_id)
+                return stamp, az, frame
+        stamp = np.zeros(n, dtype=np.int64)
+        az = np.full(n, np.nan)
+        frame = np.full(n, None, dtype=object)
+        remaining = np.arange(n)
+        tried = 0
+        while remaining.size:
+            walked = -1
+            if tried < len(self._layouts):        # a known layout first
+                lay, words = self._layouts[tried]
+                tried += 1
+            else:                                 # a new one: walk the first message left
+                walked = int(remaining[0])
+                try:
+                    lay = cdr.walk(_IMU_TYPE, datas[walked])
+                except cdr.CdrError:
+                    remaining = remaining[1:]
+                    continue
+                words = lay.key_words()
+                self._layouts.insert(0, (lay, words))
+                del self._layouts[_MAX_LAYOUTS:]
+                tried = len(self._layouts)
+            cand = remaining[sizes[remaining] == lay.size]
+            for off, dt, value in words:
+                if cand.size == 0:
+                    break
+                cand = cand[cdr.read_at(buf, starts[cand] + off, dt) == value]
+            if walked >= 0 and (cand.size == 0 or cand[0] != walked):
+                remaining = remaining[1:]         # cannot happen for a sane walk: no loop
+            if cand.size == 0:
+                continue
+            stamp[cand], az[cand] = self._fields(buf, starts[cand], lay)
+            frame[cand] = lay.frame_id
+            remaining = remaining[~np.isin(remaining, cand, assume_unique=True)]
+        return stamp, az, frame
+
+    def _fields(self, buf: np.ndarray, st: np.ndarray, lay):
+        read_at, f = self._cdr.read_at, lay.fields
+        sec = read_at(buf, st + f["stamp_sec"][0], f["stamp_sec"][1]).astype(np.int64)
+        nsec = read_at(buf, st + f["stamp_nanosec"][0], f["stamp_nanosec"][1])
+        return (sec * 1_000_000_000 + nsec.astype(np.int64),
+                read_at(buf, st + f["az"][0], f["az"][1]).astype(np.float64))
+
+
+def check_imu_batch(stamp_ns: np.ndarray, a_m_s2: np.ndarray, frame: np.ndarray, *,
+                    frame_id: str, last_stamp_ns: int, future_limit_ns: float, dt_ns: int):
+    """The monitor's input checks on a batch of samples in arrival order, vectorised.
+
+    The result equals checking one sample after the other, in this order: undecodable
+    (``frame`` None), non-finite acceleration, wrong frame (unless ``frame_id`` is ''), stamp
+    not after the newest accepted one (backwards), stamp beyond ``future_limit_ns``; an
+    accepted sample more than 1.5 ``dt_ns`` after the previous accepted one counts a gap.
+
+    Parameters
+    ----------
+    stamp_ns : (n,) int64 ndarray
+        ``header.stamp`` [ns].
+    a_m_s2 : (n,) float ndarray
+        ``linear_acceleration.z`` [m/s^2].
+    frame : (n,) object ndarray
+        ``header.frame_id`` (None: undecodable).
+    frame_id : str
+    last_stamp_ns : int
+        Newest accepted stamp before the batch [ns]; -1 if none yet.
+    future_limit_ns : float
+        Latest acceptable stamp [ns] (now + max_future_s).
+    dt_ns : int
+        Sample period [ns].
+
+    Returns
+    -------
+    keep : (m,) int ndarray
+        Indices of the accepted samples, in order.
+    counts : dict of str to int
+        ``dropped_malformed``, ``dropped_nonfinite``, ``dropped_frame``,
+        ``dropped_backwards``, ``dropped_future``, ``gaps``.
+    last_stamp_ns : int
+        Newest accepted stamp after the batch.
+    """
+    counts = dict(dropped_malformed=0, dropped_nonfinite=0, dropped_frame=0,
+                  dropped_backwards=0, dropped_future=0, gaps=0)
+    malformed = np.equal(frame, None)
+    finite = np.isfinite(a_m_s2) & ~malformed
+    counts["dropped_malformed"] = int(malformed.sum())
+    counts["dropped_nonfinite"] = int((~finite & ~malformed).sum())
+    ok = finite
+    if frame_id:
+        right = frame == frame_id
+        counts["dropped_frame"] = int((ok & ~right).sum())
+        ok = ok & right
+    idx = np.flatnonzero(ok)
+    if idx.size == 0:
+        return idx, counts, last_stamp_ns
+    t = stamp_ns[idx]
+    future = t > future_limit_ns
+    # backwards: not after the newest accepted stamp before it. Accepted stamps increase, so
+    # that is the running max of the earlier not-future stamps (a backwards one never
+    # raises it); the backwards check comes first, as sample by sample.
+    run = np.maximum.accumulate(np.where(future, np.int64(-1), t))
+    newest_before = np.empty_like(t)
+    newest_before[0] = last_stamp_ns
+    np.maximum(run[:-1], last_stamp_ns, out=newest_before[1:])
+    backwards = t <= newest_before
+    future &= ~backwards
+    counts["dropped_backwards"] = int(backwards.sum())
+    counts["dropped_future"] = int(future.sum())
+    keep = ~(backwards | future)
+    idx = idx[keep]
+    if idx.size == 0:
+        return idx, counts, last_stamp_ns
+    t = t[keep]
+    step = np.diff(t, prepend=np.int64(last_stamp_ns))
+    gap = step > 1.5 * dt_ns
+    if last_stamp_ns < 0:
+        gap[0] = False
+    counts["gaps"] = int(gap.sum())
+    return idx, counts, int(t[-1])
 
 
 class ComfortMonitorNode(Node):
@@ -69,16 +245,31 @@ class ComfortMonitorNode(Node):
                      for name in _METRIC_TOPICS}
         self.diag = Diagnostics(self)
         self.bag = self._open_bag(cfg["bag_dir"]) if cfg["bag_dir"] else None
-        # IMU samples are taken in batches from a 100 Hz timer (one executor wake-up per
-        # ~10 samples instead of one per sample); the DDS queue (depth 2000) holds them.
-        self.imu_sub = PolledSubscription(self, Imu, TOPICS.imu, qos_profile(RECORDED_SUB))
-        self.create_timer(0.01, self._drain_imu)
+        # IMU samples are taken as raw CDR in batches from one timer (one executor wake-up
+        # per ~100 samples); the DDS queue (depth 2000) holds them in between.
+        self.imu_sub = PolledSubscription(self, Imu, TOPICS.imu, qos_profile(RECORDED_SUB),
+                                          raw=True)
+        self.decoder = ImuBatchDecoder()
         self.aw_msg = Float64()
         self.last_stamp_ns = -1
         self.counters = dict(samples=0, dropped_nonfinite=0, dropped_frame=0,
-                             dropped_backwards=0, dropped_future=0, gaps=0)
-        self.create_timer(1.0 / cfg["publish_rate_hz"], self._publish_metrics)
-        self.create_timer(1.0, self._publish_diagnostics)
+                             dropped_backwards=0, dropped_future=0, dropped_malformed=0,
+                             gaps=0)
+        # one timer for input, metrics and diagnostics: each timer is an executor wake-up,
+        # whose Python overhead is a large part of this node's CPU
+        period_s = min(_DRAIN_S, 1.0 / cfg["publish_rate_hz"])
+        self._metrics_every = max(1, int(round(1.0 / cfg["publish_rate_hz"] / period_s)))
+        self._diag_every = max(1, int(round(_DIAG_PERIOD_S / period_s)))
+        self._ticks = 0
+        self.create_timer(period_s, self._tick)
+
+    def _tick(self) -> None:
+        self._drain_imu()
+        self._ticks += 1
+        if self._ticks % self._metrics_every == 0:
+            self._publish_metrics()
+        if self._ticks % self._diag_every == 0:
+            self._publish_diagnostics()
 
     def _open_bag(self, bag_dir: str):
         from pathlib import Path
@@ -113,40 +304,35 @@ class ComfortMonitorNode(Node):
     # ------------------------------------------------------------------ input
     def _drain_imu(self) -> None:
         take = self.imu_sub.take
-        for _ in range(5000):
+        datas = []
+        for _ in range(_DRAIN_LIMIT):
             r = take()
             if r is None:
-                return
-            self._on_imu(r[0])
+                break
+            datas.append(r[0])
+        if datas:
+            self._on_imu_batch(datas)
 
-    def _on_imu(self, msg: Imu) -> None:
+    def _on_imu_batch(self, datas: list[bytes]) -> None:
+        t, a, frame = self.decoder.decode(datas)
+        limit = self.get_clock().now().nanoseconds + self.cfg["max_future_s"] * 1e9
+        keep, counts, self.last_stamp_ns = check_imu_batch(
+            t, a, frame, frame_id=self.cfg["frame_id"], last_stamp_ns=self.last_stamp_ns,
+            future_limit_ns=limit, dt_ns=self.dt_ns)
         c = self.counters
-        a = msg.linear_acceleration.z
-        if not math.isfinite(a):
-            c["dropped_nonfinite"] += 1
+        for k, v in counts.items():
+            c[k] += v
+        if keep.size == 0:
             return
-        fid = self.cfg["frame_id"]
-        if fid and msg.header.frame_id != fid:
-            c["dropped_frame"] += 1
-            return
-        s = msg.header.stamp
-        t = s.sec * 1_000_000_000 + s.nanosec
-        if t <= self.last_stamp_ns:
-            c["dropped_backwards"] += 1
-            return
-        if t > self.get_clock().now().nanoseconds + self.cfg["max_future_s"] * 1e9:
-            c["dropped_future"] += 1
-            return
-        if self.last_stamp_ns >= 0 and t - self.last_stamp_ns > 1.5 * self.dt_ns:
-            c["gaps"] += 1
-        self.last_stamp_ns = t
-        aw = self.sc.push(a - self.g)
-        c["samples"] += 1
+        aw = self.sc.push_block(a[keep] - self.g)
+        c["samples"] += int(aw.size)
         if self.cfg["publish_weighted"]:
-            self.aw_msg.data = aw
-            self.pub_aw.publish(self.aw_msg)
-            if self.bag is not None:
-                self._log("aw", self.aw_msg, time.time_ns())
+            msg = self.aw_msg
+            for v in aw.tolist():
+                msg.data = v
+                self.pub_aw.publish(msg)
+                if self.bag is not None:
+                    self._log("aw", msg, time.time_ns())
 
     # ------------------------------------------------------------------ output
     def _publish_metrics(self) -> None:

@@ -16,6 +16,7 @@ rebuilds the indexes of the file that was open. No rclpy is imported here.
 from __future__ import annotations
 
 import os
+import struct
 import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -23,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import BagError
-from ._mcapfile import COMPRESSIONS, ChannelSpec, McapFile
+from ._mcapfile import _INDEX_ENTRY, _MESSAGE_OVERHEAD, COMPRESSIONS, ChannelSpec, McapFile
 from .metadata import (
     NO_START_NS,
     STATE_KEY,
@@ -36,7 +37,7 @@ from .metadata import (
 from .msgdefs import message_definition, normalize_type_name, type_description_hash
 from .qos import QosProfile, offered_qos_yaml
 
-__all__ = ["BagWriter", "BagSummary", "MIN_SPLIT_SIZE_BYTES"]
+__all__ = ["BagWriter", "BagSummary", "MIN_SPLIT_SIZE_BYTES", "append_messages"]
 
 #: rosbag2's smallest accepted ``max_bagfile_size`` for MCAP storage.
 MIN_SPLIT_SIZE_BYTES = 1024
@@ -304,6 +305,55 @@ class BagWriter:
         self._file_span_ns = ((log_time_ns, log_time_ns) if span is None else
                               (min(span[0], log_time_ns), max(span[1], log_time_ns)))
 
+    def write_many(self, topic: int | str, datas: list[bytes], log_times_ns: list[int],
+                   publish_times_ns: list[int], sequences: list[int]) -> None:
+        """Append many serialized messages of one topic, in order: as :meth:`write` for each
+        (a publish time of 0 means the log time), with the checks done once per batch.
+
+        Parameters
+        ----------
+        topic : int or str
+            The id from :meth:`add_topic`, or the topic name.
+        datas : list of bytes
+            CDR-serialized messages.
+        log_times_ns, publish_times_ns, sequences : list of int
+            Receive time, send time [integer ns since the epoch] and publisher sequence number
+            of each message (same length as ``datas``).
+        """
+        if self._state != "open":
+            self._require_open()
+        n = len(datas)
+        if not n:
+            return
+        if self.max_bag_size_bytes or self.max_bag_duration_s:   # a split may fall inside
+            for d, lt, pt, sq in zip(datas, log_times_ns, publish_times_ns, sequences):
+                self.write(topic, d, lt, pt or lt, sq)
+            return
+        topic_id = topic if isinstance(topic, int) else self.topic_id(topic)
+        if not 0 <= topic_id < len(self._topics):
+            raise BagError(f"topic id {topic!r} was not returned by add_topic() for bag "
+                           f"{self.bag_dir}") from None
+        if not len(log_times_ns) == len(publish_times_ns) == len(sequences) == n:
+            raise BagError(f"write_many: {n} messages but {len(log_times_ns)} log times, "
+                           f"{len(publish_times_ns)} publish times and {len(sequences)} "
+                           "sequence numbers") from None
+        file = self._file
+        assert file is not None
+        channel = topic_id + 1
+        if 0 in publish_times_ns:
+            publish_times_ns = [pt or lt for lt, pt in zip(log_times_ns, publish_times_ns)]
+        if _batch_seam_ok(file):
+            append_messages(file, channel, datas, log_times_ns, publish_times_ns, sequences)
+        else:
+            write = file.write
+            for d, lt, pt, sq in zip(datas, log_times_ns, publish_times_ns, sequences):
+                write(channel, d, lt, pt, sq & 0xFFFFFFFF)
+        self._topics[topic_id].meta.message_count += n
+        lo, hi = min(log_times_ns), max(log_times_ns)
+        span = self._file_span_ns
+        self._file_span_ns = ((lo, hi) if span is None else
+                              (min(span[0], lo), max(span[1], hi)))
+
     def _should_split(self, log_time_ns: int) -> bool:
         file = self._file
         assert file is not None
@@ -434,3 +484,103 @@ class BagWriter:
         except OSError as exc:
             raise BagError(f"cannot write {self.bag_dir / 'metadata.yaml'}: {exc.strerror}"
                            ) from None
+
+
+# -- the batch write path ------------------------------------------------------------------
+#: Message record header: opcode, record length, channel id, sequence, log and publish time.
+_MESSAGE_HEADER = struct.Struct("<BQHIQQ")
+_MESSAGE_OPCODE = 0x05
+
+
+def _batch_seam_ok(file: McapFile) -> bool:
+    """Whether :func:`append_messages` can work on ``file`` (the mcap internals it relies on
+    are there); otherwise :meth:`BagWriter.write_many` writes message by message."""
+    ok = getattr(file, "_batch_seam_ok", None)
+    if ok is None:
+        w = getattr(file, "_writer", None)
+        cb = getattr(w, "_Writer__chunk_builder", None)
+        ok = (cb is not None and hasattr(getattr(cb, "record_writer", None), "_buffer")
+              and hasattr(cb, "message_indices") and hasattr(w, "_Writer__statistics")
+              and all(hasattr(file, a) for a in ("_chunk_first_ns", "_chunk_duration_ns",
+                                                  "_chunk_size", "_chunk_bytes",
+                                                  "_chunk_index_bytes")))
+        file._batch_seam_ok = ok
+    return ok
+
+
+def append_messages(file: McapFile, channel_id: int, datas: list[bytes], log_ns: list[int],
+                    pub_ns: list[int], seqs: list[int]) -> None:
+    """Append many messages of one channel to an open :class:`McapFile`: the same file, byte
+    for byte, as ``McapFile.write`` for each, at a quarter of the CPU.
+
+    ``McapFile.write`` goes through ``mcap``'s ``Writer.add_message`` (a Message object, the
+    statistics, the chunk builder's index and six packed writes per message: ~15 of its ~20 us
+    here). This writes one packed record header and the data per message into the open chunk
+    and its message index, and brings the counters (the writer's statistics, the chunk
+    builder's times, the file's own) up to date once per run of messages that share a chunk;
+    chunks are cut at the same size and data-time bounds, by ``McapFile.emit_chunk``.
+
+    The one place that relies on ``mcap`` 1.x internals (``Writer.__chunk_builder``,
+    ``Writer.__statistics``, ``RecordBuilder._buffer``) and on ``McapFile``'s counters;
+    :func:`_batch_seam_ok` checks they exist, and
+    ``tests/test_ancillary_batches.py::test_bag_write_many_equals_write_one_by_one`` that the
+    files stay byte-identical. Times are integer ns; ``pub_ns`` holds no zeros.
+    """
+    from mcap.records import MessageIndex
+    w = file._writer
+    cb = w._Writer__chunk_builder
+    st = w._Writer__statistics
+    pack = _MESSAGE_HEADER.pack
+    n = len(datas)
+    i = 0
+    while i < n:
+        if file._chunk_first_ns is None:
+            file._chunk_first_ns = log_ns[i]
+            file.chunk_wall_ns = time.monotonic_ns()
+        limit = file._chunk_first_ns + file._chunk_duration_ns
+        if log_ns[i] >= limit:               # the open chunk spans enough data time
+            file.emit_chunk()
+            continue
+        room = file._chunk_size - file._chunk_bytes
+        buf = cb.record_writer._buffer
+        idx = cb.message_indices.get(channel_id)
+        if not idx:
+            idx = cb.message_indices[channel_id] = MessageIndex(channel_id=channel_id,
+                                                                records=[])
+        add_index, put = idx.records.append, buf.write
+        j, size, full = i, 0, False
+        while j < n:
+            lt = log_ns[j]
+            if lt >= limit:                  # past the chunk's data-time bound
+                break
+            d = datas[j]
+            add_index((lt, buf.tell()))
+            put(pack(_MESSAGE_OPCODE, 22 + len(d), channel_id, seqs[j] & 0xFFFFFFFF, lt,
+                     pub_ns[j]))
+            put(d)
+            size += len(d) + _MESSAGE_OVERHEAD
+            j += 1
+            if size >= room:                 # full: the chunk goes out after this one
+                full = True
+                break
+        m = j - i
+        if m:
+            lo, hi = min(log_ns[i:j]), max(log_ns[i:j])
+            st.message_start_time = lo if st.message_count == 0 else min(
+                lo, st.message_start_time)
+            st.message_end_time = max(hi, st.message_end_time)
+            st.channel_message_counts[channel_id] += m
+            st.message_count += m
+            cb.message_start_time = lo if cb.num_messages == 0 else min(
+                cb.message_start_time, lo)
+            cb.message_end_time = max(cb.message_end_time, hi)
+            cb.num_messages += m
+            file._chunk_bytes += size
+            file._chunk_index_bytes += _INDEX_ENTRY * m
+            file.message_count += m
+            file.counts[channel_id] += m
+            file.start_ns = lo if file.start_ns is None else min(file.start_ns, lo)
+            file.end_ns = hi if file.end_ns is None else max(file.end_ns, hi)
+        if full or j < n:
+            file.emit_chunk()
+        i = j

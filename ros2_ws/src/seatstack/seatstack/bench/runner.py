@@ -4,7 +4,14 @@ Figures (all from the simulator's per-step record, so both variants are measured
 way): state and command rates, the step period percentiles and late steps (> 1.5 ms), the
 state-to-command latency (rmw receive time of the command at the plant minus the publish
 time of the state it answers), missed steps (no fresh command), lost commands (states never
-answered), and CPU % / peak RSS per process (psutil).
+answered), and CPU % / peak RSS per process.
+
+Our graph is started by ``seatstack run``'s own ``launch_graph`` (this process is then the
+launcher, as ``seatstack run`` is), and its CPU is read by
+:class:`seatstack.launch.cpu.DriveCpuWatch` over the plant's stepping phase: every node
+process and the launcher's main thread, in % of one core, beside the targets of the nodes
+around the loop (:data:`~seatstack.launch.cpu.TARGETS_PERCENT`). The naive baseline graph is
+started process by process and read with psutil from 8 s after its start.
 """
 from __future__ import annotations
 
@@ -18,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import psutil
 
+from ..launch.cpu import TARGETS_PERCENT, DriveCpuWatch
 from ..launch.graph import NODES, RunOptions, build_params, write_params
 from ..launch.processes import ProcessLauncher, graph_env
 
@@ -71,46 +79,85 @@ def run_variant(kind: str, duration_s: float, *, compose: bool = False, rt: bool
     tmp.mkdir(parents=True, exist_ok=True)
     (tmp / "logs").mkdir(exist_ok=True)
     timing = tmp / "timing.npz"
+    if kind == "ours":
+        usage, cpu = _run_ours(tmp, timing, duration_s, compose, rt, domain_id)
+    else:
+        usage, cpu = _run_baseline(tmp, timing, duration_s, domain_id), None
+    if not timing.exists():
+        logs = "; ".join(f"{p.name}: {_last_error(p)}" for p in sorted((tmp / "logs").glob(
+            "*.log")))
+        raise RuntimeError(f"{kind}: the plant wrote no timing record ({logs})")
+    rec = dict(np.load(timing))
+    out = stats_from_record(rec, duration_s)
+    out["processes"] = usage
+    if cpu is not None:
+        out["cpu"] = cpu
+    out["workdir"] = str(tmp)
+    return out
+
+
+def _last_error(log: Path) -> str:
+    lines = log.read_text(errors="replace").strip().splitlines()
+    err = [ln for ln in lines if ln.startswith("ERROR:")]
+    return (err or lines or [""])[-1]
+
+
+#: Node module -> name, for finding the node processes of a launcher.
+MODULES = {n.module: n.name for n in NODES} | {"seatstack.nodes.composed": "composed"}
+
+
+def _run_ours(tmp: Path, timing: Path, duration_s: float, compose: bool, rt: bool,
+              domain_id: int | None) -> tuple[dict, dict]:
+    """Our graph exactly as ``seatstack run`` starts it (its ``launch_graph``), with the
+    plant's timing record on; CPU of every process over the stepping window."""
+    import threading
+
+    from ..commands.run import launch_graph
     opt = RunOptions(road="B", speed_kmh=100.0, controller="lqr", duration_s=duration_s,
-                     rt=rt and kind == "ours")
+                     rt=rt, extra={"seat_sim": {"timing_file": str(timing)}})
+    log = tmp / "logs" / ("composed.log" if compose else "seat_sim.log")
+    watch = DriveCpuWatch(os.getpid(), log, MODULES, launcher_tid=threading.get_native_id())
+    watch.start()
+    try:
+        launch_graph(opt, tmp, compose=compose, domain_id=domain_id, progress=False,
+                     extra_wait_s=duration_s + 120.0)
+    finally:
+        watch.stop.set()
+        watch.join(30.0)
+    usage = {n: {"cpu_percent": watch.cpu_percent.get(n), "rss_mb": watch.rss_mb.get(n, 0.0)}
+             for n in watch.pids}
+    cpu = {"window_s": watch.window_s,
+           "percent": dict(watch.cpu_percent), "work_percent": dict(watch.work_percent),
+           "target_percent": {n: TARGETS_PERCENT.get(n) for n in watch.pids}}
+    return usage, cpu
+
+
+def _run_baseline(tmp: Path, timing: Path, duration_s: float,
+                  domain_id: int | None) -> dict:
+    opt = RunOptions(road="B", speed_kmh=100.0, controller="lqr", duration_s=duration_s,
+                     rt=False)
     params = build_params(opt)
     params["recorder"]["ros__parameters"]["bag_dir"] = str(tmp / "graph")
     params["comfort_monitor"]["ros__parameters"]["bag_dir"] = str(tmp / "comfort")
-    sim = params["seat_sim"]["ros__parameters"]
-    sim["timing_file"] = str(timing)
+    params["seat_sim"]["ros__parameters"]["timing_file"] = str(timing)
     pf = write_params(params, tmp / "params.yaml")
     launcher = ProcessLauncher(pf, tmp / "logs", env=graph_env(False, domain_id))
     procs = {}
     try:
-        if kind == "baseline":
-            # the naive plant and controller replace ours; road, monitor, recorder are the same
-            for n in NODES:
-                if n.name in ("seat_sim", "lqr_controller"):
-                    continue
-                procs[n.name] = launcher.start(n.name, n.module)
-            procs["lqr_controller"] = _start_naive(launcher, "controller", duration_s, timing)
-            time.sleep(1.0)
-            procs["seat_sim"] = _start_naive(launcher, "sim", duration_s, timing)
-        elif compose:
-            procs["composed"] = launcher.start("composed", "seatstack.nodes.composed")
-        else:
-            for n in NODES:
-                procs[n.name] = launcher.start(n.name, n.module)
-        main = procs["composed" if compose and kind == "ours" else "seat_sim"]
-        usage = _watch(procs, main, duration_s + 60.0)
+        # the naive plant and controller replace ours; road, monitor, recorder are the same
+        for n in NODES:
+            if n.name in ("seat_sim", "lqr_controller"):
+                continue
+            procs[n.name] = launcher.start(n.name, n.module)
+        procs["lqr_controller"] = _start_naive(launcher, "controller", duration_s, timing)
+        time.sleep(1.0)
+        procs["seat_sim"] = _start_naive(launcher, "sim", duration_s, timing)
+        return _watch(procs, procs["seat_sim"], duration_s + 60.0)
     finally:
         names = [p.name for p in launcher.procs]
         launcher.stop([n for n in names if n not in ("recorder", "comfort_monitor")])
         time.sleep(0.3)
         launcher.stop()
-    if not timing.exists():
-        logs = "; ".join(f"{p.name}: {p.last_error()}" for p in launcher.procs)
-        raise RuntimeError(f"{kind}: the plant wrote no timing record ({logs})")
-    rec = dict(np.load(timing))
-    out = stats_from_record(rec, duration_s)
-    out["processes"] = usage
-    out["workdir"] = str(tmp)
-    return out
 
 
 def _start_naive(launcher: ProcessLauncher, role: str, duration_s: float, timing: Path):

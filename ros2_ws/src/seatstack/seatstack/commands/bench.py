@@ -1,5 +1,7 @@
 """``seatstack bench``: the whole graph for ``--duration`` s, then the naive baseline graph
-for the same time, measured the same way; figures side by side with ratios."""
+for the same time, measured the same way; figures side by side with ratios. Our graph is
+started by ``seatstack run``'s own launcher code, and the CPU of each of its processes (the
+launcher included) is printed beside its target."""
 from __future__ import annotations
 
 import json
@@ -81,10 +83,30 @@ def _print(r: dict) -> None:
         fa = "n/a" if a is None else (f"{a:.3f}" if isinstance(a, float) else str(a))
         fc = "" if c is None else (f"{c:.3f}" if isinstance(c, float) else str(c))
         print(f"  {label:<24}{fa:>12}{fc:>12}{ratio:>11}{'' if t is None else f'<= {t:g}':>9}")
-    print("  processes (ours): " + ", ".join(
-        f"{n} {v['cpu_percent']:.0f}% {v['rss_mb']:.0f} MB" if v["cpu_percent"] is not None
-        else f"{n} ? {v['rss_mb']:.0f} MB" for n, v in r["processes"].items()))
+    _print_cpu(r)
     if b:
         print("  processes (baseline): " + ", ".join(
             f"{n} {v['cpu_percent']:.0f}% {v['rss_mb']:.0f} MB" if v["cpu_percent"] is not None
             else f"{n} ? {v['rss_mb']:.0f} MB" for n, v in b["processes"].items()))
+
+
+def _print_cpu(r: dict) -> None:
+    """Our processes' CPU over the stepping window beside the targets (see bench.runner)."""
+    cpu = r.get("cpu") or {}
+    pct, work = cpu.get("percent") or {}, cpu.get("work_percent") or {}
+    targets = cpu.get("target_percent") or {}
+    window = cpu.get("window_s")
+    print(f"  CPU (ours), % of one core over the {window or 0:.1f} s stepping window "
+          "(work: until the node exited, its catch-up after the drive included):")
+    print(f"    {'process':<18}{'CPU':>7}{'work':>7}{'RSS MB':>8}{'target':>9}")
+    order = ["seat_sim", "lqr_controller", "road_profile", "comfort_monitor", "recorder",
+             "composed", "launcher"]
+    names = [n for n in order if n in r["processes"]] + [
+        n for n in r["processes"] if n not in order]
+    for n in names:
+        v, t = pct.get(n), targets.get(n)
+        w = work.get(n)
+        verdict = "" if t is None or v is None else ("  ok" if v <= t else "  over")
+        print(f"    {n:<18}{'?' if v is None else f'{v:.1f}':>7}"
+              f"{'?' if w is None else f'{w:.1f}':>7}{r['processes'][n]['rss_mb']:>8.0f}"
+              f"{'' if t is None else f'<= {t:g}':>9}{verdict}")

@@ -21,11 +21,12 @@ Parameters (all read-only for the life of the bag):
 Design: a topic is subscribed when its first publisher appears (the graph is polled every
 0.1 s), with the QoS rosbag2 would request (reliable only if every publisher offers reliable,
 transient_local only if all offer it; KEEP_LAST 10000). Subscriptions are ``raw=True`` and
-polled: a 200 Hz timer takes every pending message (CDR bytes and the middleware's timestamps)
-of every subscription into a deque, so the cost is per batch, not per message; a dedicated
-writer thread writes the bag and fsyncs each chunk. ``log_time`` is the middleware's receive
-timestamp,
-``publish_time`` the publisher's source timestamp (both system clock, integer ns).
+hidden from the executor: one bag thread wakes every ``_TAKE_PERIOD_S`` (20 ms), takes
+every pending message (CDR bytes and the middleware's timestamps) of every subscription and
+writes them to the bag, topic by topic in batches (:meth:`BagWriter.write_many`), and fsyncs
+each chunk. No executor timer, no hand-over between threads per message: the executor thread
+only discovers topics and publishes diagnostics. ``log_time`` is the middleware's receive
+timestamp, ``publish_time`` the publisher's source timestamp (both system clock, integer ns).
 SIGINT/SIGTERM: stop, drain the DDS queues, close the bag completely, exit 0.
 """
 from __future__ import annotations
@@ -57,18 +58,16 @@ from seatstack.bag.qos import adapt_request_to_offers
 from seat_sim.nodes.polling import hide_from_executor
 from seatstack.errors import BagError, LaunchError
 
-__all__ = ["RecorderNode", "TopicRequest", "parse_topics", "take_raw", "offered_qos",
-           "main", "QUEUE_DEPTH"]
+__all__ = ["RecorderNode", "TopicRequest", "parse_topics", "take_raw", "take_raw_batch",
+           "offered_qos", "main", "QUEUE_DEPTH"]
 
 #: History depth of every recording subscription (messages buffered by DDS per topic): about
 #: 10 s of a 1 kHz topic, to ride out a stall of the recorder (disk, scheduling).
 QUEUE_DEPTH = 10000
-#: GIL switch interval [s] of the recorder process. Python's 5 ms default lets the writer
-#: thread hold the GIL that long while the executor thread waits to take messages.
-_SWITCH_INTERVAL_S = 0.0005
-#: Messages the writer thread writes before it yields the GIL to the executor thread.
-_WRITE_BATCH = 64
-#: Most messages one drain takes from one subscription before moving on.
+#: Period of the bag thread [s]: it takes every pending message of every topic, then
+#: sleeps. 20 ms is ~20 messages per 1 kHz topic per batch; the DDS queues hold 10 s.
+_TAKE_PERIOD_S = 0.02
+#: Most messages one batch takes from one subscription before moving on.
 _DRAIN_LIMIT = 20000
 _DISCOVERY_PERIOD_S = 0.1
 _DIAGNOSTICS_PERIOD_S = 1.0
@@ -77,13 +76,37 @@ _DIAGNOSTICS_PERIOD_S = 1.0
 def take_raw(subscription: Any) -> tuple[bytes, dict[str, Any]] | None:
     """Take one pending message from a ``raw=True`` subscription, outside the executor.
 
-    Returns ``(cdr_bytes, message_info)`` or ``None`` if nothing is pending. This is the one
-    use of rclpy internals in the recorder (``Subscription.handle.take_message``, what the
-    executor itself calls); ``tests/test_recorder_ros.py::test_take_raw_seam`` fails if a
-    new rclpy changes it.
+    Returns ``(cdr_bytes, message_info)`` or ``None`` if nothing is pending. This and
+    :func:`take_raw_batch` are the one use of rclpy internals in the recorder
+    (``Subscription.handle.take_message``, what the executor itself calls);
+    ``tests/test_recorder_ros.py::test_take_raw_seam`` fails if a new rclpy changes it.
     """
     with subscription.handle:
         return subscription.handle.take_message(subscription.msg_type, subscription.raw)
+
+
+def take_raw_batch(subscription: Any, limit: int, datas: list, recv_ns: list, src_ns: list,
+                   seqs: list) -> int:
+    """Take up to ``limit`` pending messages of a ``raw=True`` subscription (as
+    :func:`take_raw`, the handle held once for all): append each one's CDR bytes, receive
+    and source timestamps [ns] and publication sequence number (0 if unknown) to the lists.
+    Returns how many were taken."""
+    h = subscription.handle
+    take, mt, raw = h.take_message, subscription.msg_type, subscription.raw
+    add_d, add_r, add_s, add_q = datas.append, recv_ns.append, src_ns.append, seqs.append
+    n = 0
+    with h:
+        while n < limit:
+            r = take(mt, raw)
+            if r is None:
+                break
+            data, info = r
+            add_d(data)
+            add_r(info.get("received_timestamp", 0))
+            add_s(info.get("source_timestamp", 0))
+            add_q(info.get("publication_sequence_number", 0))
+            n += 1
+    return n
 
 
 def offered_qos(profile: Any) -> OfferedQos:
@@ -139,6 +162,7 @@ class _AddTopic:
     type_name: str
     offers: tuple[OfferedQos, ...]
     type_hash: str
+    subscription: Any = None
 
 
 @dataclass
@@ -151,66 +175,102 @@ class _Stats:
 
 
 class _BagThread(threading.Thread):
-    """Consumes the deque: topic registrations and messages, in order; owns the BagWriter."""
+    """Takes every pending message of every subscription and writes it; owns the BagWriter.
 
-    def __init__(self, bag: BagWriter, queue: collections.deque, stats: _Stats,
+    New topics come through ``registrations`` (from the executor thread): each is added to
+    the bag before any of its messages is taken. ``stop_when_empty``: take what is left,
+    close the bag, end.
+    """
+
+    def __init__(self, bag: BagWriter, registrations: collections.deque, stats: _Stats,
                  single_publisher: list[bool]) -> None:
         super().__init__(name="recorder-bag-writer", daemon=True)
         self.bag = bag
-        self.queue = queue
+        self.registrations = registrations
         self.stats = stats
         self.single_publisher = single_publisher
         self.stop_when_empty = threading.Event()
         self.failed = threading.Event()
+        self.received = 0                 # messages taken (read by the executor thread)
+        self._subs: list[Any] = []
         self._last_seq: list[int] = []
 
     def run(self) -> None:
-        bag, queue, stats = self.bag, self.queue, self.stats
-        pop = queue.popleft
-        batch = 0
+        bag = self.bag
         try:
             while True:
-                try:
-                    item = pop()
-                except IndexError:
-                    bag.flush_due()
-                    if self.stop_when_empty.is_set():
-                        break
-                    time.sleep(0.002)
-                    continue
-                batch += 1
-                if batch >= _WRITE_BATCH:
-                    batch = 0
-                    time.sleep(0)  # let the executor thread take the next messages
-                if type(item) is tuple:
-                    index, data, recv_ns, src_ns, seq = item
-                    bag.write(index, data, recv_ns, src_ns or recv_ns, seq or 0)
-                    stats.written[index] += 1
-                    stats.payload_bytes += len(data)
-                    if seq:
-                        last = self._last_seq[index]
-                        if last and seq > last + 1 and self.single_publisher[index]:
-                            stats.gaps[index] += seq - last - 1
-                        self._last_seq[index] = seq
-                    if stats.written[index] & 0xFF == 0:
-                        bag.flush_due()
-                else:
-                    topic_id = bag.add_topic(item.name, item.type_name, offered_qos=item.offers,
-                                             type_hash=item.type_hash or None)
-                    assert topic_id == item.index
-                    stats.written.append(0)
-                    stats.gaps.append(0)
-                    self._last_seq.append(0)
+                last_round = self.stop_when_empty.is_set()
+                t0 = time.monotonic()
+                self._register()
+                self._take_all()
+                if last_round:                 # what was pending when asked to stop
+                    break
+                bag.flush_due()
+                self.stop_when_empty.wait(max(0.0, _TAKE_PERIOD_S - (time.monotonic() - t0)))
         except (OSError, BagError) as exc:
-            stats.write_errors += 1
-            stats.error = str(exc)
+            self.stats.write_errors += 1
+            self.stats.error = str(exc)
+            self.failed.set()
+        except Exception as exc:  # noqa: BLE001  (an rclpy take error): stop, say why
+            self.stats.error = f"{type(exc).__name__}: {exc}"
             self.failed.set()
         finally:
             try:
                 bag.close()
             except (OSError, BagError) as exc:
-                stats.error = stats.error or str(exc)
+                self.stats.error = self.stats.error or str(exc)
                 self.failed.set()
+
+    def _register(self) -> None:
+        while self.registrations:
+            item = self.registrations.popleft()
+            topic_id = self.bag.add_topic(item.name, item.type_name, offered_qos=item.offers,
+                                          type_hash=item.type_hash or None)
+            assert topic_id == item.index
+            self.stats.written.append(0)
+            self.stats.gaps.append(0)
+            self._last_seq.append(0)
+            self._subs.append(item.subscription)
+
+    def _take_all(self) -> int:
+        """One batch per topic: take, write, count. Returns the messages taken."""
+        stats, bag = self.stats, self.bag
+        total = 0
+        for index, sub in enumerate(self._subs):
+            datas: list[bytes] = []
+            recv: list[int] = []
+            src: list[int] = []
+            seqs: list[int] = []
+            n = take_raw_batch(sub, _DRAIN_LIMIT, datas, recv, src, seqs)
+            if not n:
+                continue
+            if 0 in recv:                     # the middleware gave no receive time
+                now = time.time_ns()
+                recv = [r or now for r in recv]
+            bag.write_many(index, datas, recv, src, seqs)
+            total += n
+            stats.written[index] += n
+            stats.payload_bytes += sum(map(len, datas))
+            self._count_gaps(index, seqs)
+        self.received += total
+        return total
+
+    def _count_gaps(self, index: int, seqs: list[int]) -> None:
+        """Sequence numbers skipped by the topic's single publisher (a restarted publisher,
+        whose numbers start again, counts none)."""
+        last = self._last_seq[index]
+        if seqs[0] == last + 1 and seqs[-1] - seqs[0] == len(seqs) - 1:
+            self._last_seq[index] = seqs[-1]  # the usual batch: consecutive
+            return
+        gaps = 0
+        for seq in seqs:
+            if seq:
+                if last and seq > last + 1:
+                    gaps += seq - last - 1
+                last = seq
+        self._last_seq[index] = last
+        if gaps and self.single_publisher[index]:
+            self.stats.gaps[index] += gaps
 
 
 def _default_bag_dir() -> str:
@@ -254,19 +314,19 @@ class RecorderNode(Node):
             chunk_duration_s=self._number("chunk_duration", float))
         self.bag.open()
 
-        self._queue: collections.deque = collections.deque()
+        self._registrations: collections.deque = collections.deque()
+        self._closed: int | None = None          # exit code once closed
         self._stats = _Stats()
         self._single_publisher: list[bool] = []
         self._subs: list[Any] = []
         self._names: list[str] = []
         self._warned: set[str] = set()
-        self.received = 0
-        self._thread = _BagThread(self.bag, self._queue, self._stats, self._single_publisher)
+        self._thread = _BagThread(self.bag, self._registrations, self._stats,
+                                  self._single_publisher)
         self._thread.start()
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._discovery = self.create_timer(_DISCOVERY_PERIOD_S, self._discover)
         self._diag_timer = self.create_timer(_DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
-        self._drain_timer = self.create_timer(0.005, self._drain)
         what = "all topics" if self._record_all else ", ".join(r.name for r in self._requests)
         self.get_logger().info(f"recording {what} into {self.bag.bag_dir}")
         self._discover()
@@ -340,34 +400,21 @@ class RecorderNode(Node):
         index = len(self._subs)
         if not type_hash.startswith("RIHS01_"):
             type_hash = ""
-        # Registration goes through the queue first, so the writer thread sees it before
-        # any message of this topic.
-        self._queue.append(_AddTopic(index, name, type_name, offers, type_hash))
         self._single_publisher.append(len(offers) == 1)
-        # Polled, not called back: a 200 Hz timer takes everything waiting on every
-        # subscription in one go (see _drain), so the cost is per batch, not per message.
+        # Polled by the bag thread, not called back (see _BagThread): it takes everything
+        # waiting on every subscription in one go, so the cost is per batch, not per message.
         sub = self.create_subscription(msg_class, name, lambda *_a: None, qos, raw=True)
         hide_from_executor(self, sub)
+        # the bag thread adds the topic to the bag before it takes any of its messages
+        self._registrations.append(_AddTopic(index, name, type_name, offers, type_hash, sub))
         self._subs.append(sub)
         self._names.append(name)
         self.get_logger().info(f"recording {name} ({type_name}, {reliability}, {durability})")
 
-    def _drain(self) -> None:
-        """Take every pending message of every subscription into the writer's queue."""
-        append = self._queue.append
-        now = time.time_ns
-        taken = 0
-        for index, sub in enumerate(self._subs):
-            for _ in range(_DRAIN_LIMIT):
-                more = take_raw(sub)
-                if more is None:
-                    break
-                data, info = more
-                append((index, data, info.get("received_timestamp") or now(),
-                        info.get("source_timestamp") or 0,
-                        info.get("publication_sequence_number") or 0))
-                taken += 1
-        self.received += taken
+    @property
+    def received(self) -> int:
+        """Messages taken from the middleware so far."""
+        return self._thread.received
 
     # -- diagnostics ----------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
@@ -383,7 +430,7 @@ class RecorderNode(Node):
         else:
             status.level, status.message = DiagnosticStatus.OK, f"recording {len(written)} topics"
         values = [("messages_written", sum(written)), ("bytes_written", stats.payload_bytes),
-                  ("drops", drops), ("queue_depth", len(self._queue)),
+                  ("drops", drops), ("topics_pending", len(self._registrations)),
                   ("files", len(self.bag.files))]
         for index, name in enumerate(self._names[:len(written)]):
             values.append((f"{name} messages", written[index]))
@@ -412,23 +459,33 @@ class RecorderNode(Node):
             elif time.monotonic() - quiet_since >= quiet_s:
                 break
 
+    def on_shutdown(self) -> None:
+        """Close the bag when run by ``run_nodes`` with other nodes in one process
+        (``seatstack.nodes.composed``, ``seatstack.nodes.ancillary``)."""
+        self.close()
+
     def close(self) -> int:
-        """Stop recording, write everything queued, close the bag; return the exit code."""
-        self._drain()
-        for timer in (self._discovery, self._diag_timer, self._drain_timer):
+        """Stop recording, write everything pending, close the bag; return the exit code.
+        A second call only returns the exit code."""
+        if self._closed is not None:
+            return self._closed
+        for timer in (self._discovery, self._diag_timer):
             timer.cancel()
+        self._thread.stop_when_empty.set()     # takes what is left, then closes the bag
+        self._thread.join()
         for sub in self._subs:
             self.destroy_subscription(sub)
         self._subs = []
-        self._thread.stop_when_empty.set()
-        self._thread.join()
         summary = self.bag.summary()
         if self._stats.error:
             self.get_logger().error(f"recording failed: {self._stats.error}")
+            self._closed = 1
+            self.exit_code = 1
             return 1
         self.get_logger().info(
             f"closed {summary.bag_dir}: {summary.message_count} messages in "
             f"{len(summary.files)} file(s)")
+        self._closed = 0
         return 0
 
 
@@ -455,7 +512,6 @@ def main(args: list[str] | None = None) -> int:
 
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, on_signal)
-    sys.setswitchinterval(_SWITCH_INTERVAL_S)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node: RecorderNode | None = None
     code = 0
