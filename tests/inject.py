@@ -34,6 +34,17 @@ matched, so nothing is lost to discovery.
   ``burst`` publishes ``count`` commands (u = 0.9) at once with stamps that match no
   state. The log lists every command sent: ``[stamp_ns, kind, u or None, repr if not
   finite]``.
+
+Delivery of any one sample to a best-effort depth-1 reader, and the plant's applying any one
+command, depend on timing; so the kinds whose effect a test must see are confirmed, not
+counted on: ``state --until '{"nan": ["lqr_controller", "state_nonfinite"]}'`` sends a kind
+on past its count until the named node's counter on /diagnostics has grown, and ``cmd
+--until-applied '["valid", "pos5"]'`` until the plant's own record (/seat/applied) shows a
+step that applied one of the block's commands. The log's ``confirmed`` says, per kind, whether
+that happened within ``--until-limit-s``.
+
+:class:`BagStates` reads a recorded graph bag, the plant's record (``/seat/applied``)
+included; :meth:`BagStates.record` gives that record per plant run (:class:`Record`).
 """
 from __future__ import annotations
 
@@ -318,16 +329,58 @@ class _LatestState:
                 raise SystemExit("inject: no /seat/state from the plant")
 
 
+class _Counters:
+    """The newest /diagnostics values of every status (by name), as this process gets them."""
+
+    def __init__(self, node):
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.latest: dict[str, dict] = {}
+        self.sub = node.create_subscription(DiagnosticArray, "/diagnostics", self._on,
+                                            _qos(True, 1000))
+
+    def _on(self, msg):
+        for st in msg.status:
+            self.latest[st.name] = {kv.key: kv.value for kv in st.values}
+
+    def value(self, name_suffix: str, key: str) -> int | None:
+        for name, values in list(self.latest.items()):
+            if name.endswith(name_suffix) and key in values:
+                try:
+                    return int(values[key])
+                except ValueError:
+                    return None
+        return None
+
+    def wait_value(self, name_suffix: str, key: str, stop, limit_s: float = 30.0) -> int:
+        deadline = time.monotonic() + limit_s
+        while not stop.is_set():
+            v = self.value(name_suffix, key)
+            if v is not None:
+                return v
+            if time.monotonic() > deadline:
+                raise SystemExit(f"inject: no {key!r} from {name_suffix!r} on /diagnostics")
+            time.sleep(0.05)
+        return 0
+
+
 def inject_state(args) -> int:
+    """Publish corrupted states. A kind in ``--until`` ({kind: [status name suffix, counter]})
+    is sent on, one every 3 ms past its count, until the node's counter on /diagnostics has
+    grown since the block began (or ``--until-limit-s`` passed): the node's state input is
+    best effort depth 1, so any one injected state may be replaced by the next plant state
+    before the node takes it; this way each such kind is known to have been taken."""
     rclpy, stop = _init()
     from sensor_msgs.msg import JointState
     node = rclpy.create_node("fault_injector_state")
     latest = _LatestState(node)
+    counters = _Counters(node)
     pub = node.create_publisher(JointState, "seat/state", _qos(True, 12000))
     ex = _spin_in_background(rclpy, node)
     _wait_matched(pub, args.subscribers, stop)
     latest.wait_first(stop)
     sent: dict[str, int] = {}
+    confirmed: dict[str, bool] = {}
+    until = args.until or {}
 
     def make(kind: str) -> JointState:
         m = JointState()
@@ -363,18 +416,31 @@ def inject_state(args) -> int:
         return m
 
     for kind, count in args.plan:
-        for i in range(int(count)):
-            if stop.is_set():
-                break
+        spec = until.get(kind)
+        base = counters.wait_value(*spec, stop) if spec else 0
+        limit = math.inf
+        i = 0
+        while not stop.is_set():
+            if i >= int(count):
+                if spec is None:
+                    break
+                if counters.value(*spec) > base:
+                    confirmed[kind] = True
+                    break
+                limit = min(limit, time.monotonic() + args.until_limit_s)
+                if time.monotonic() > limit:
+                    confirmed[kind] = False
+                    break
             k = STATE_BURST_CYCLE[i % len(STATE_BURST_CYCLE)] if kind == "burst" else kind
             pub.publish(make(k))
             key = f"burst_{k}" if kind == "burst" else k
             sent[key] = sent.get(key, 0) + 1
+            i += 1
             if kind != "burst":
                 time.sleep(0.003)
         time.sleep(args.gap)
     time.sleep(1.0)
-    _write_log(args.log, {"sent": sent})
+    _write_log(args.log, {"sent": sent, "confirmed": confirmed})
     ex.shutdown(timeout_sec=1.0)
     node.destroy_node()
     rclpy.try_shutdown()
@@ -382,8 +448,46 @@ def inject_state(args) -> int:
 
 
 # ------------------------------------------------------------------------------ cmd
+class _AppliedWatch:
+    """The plant's record (/seat/applied): sets ``hit`` once the plant has applied (fresh,
+    held or refused-and-held) a command answering one of the ``watch`` stamps."""
+
+    APPLYING = (0.0, 1.0, 3.0)     # seat_sim.interfaces APPLIED_FRESH, _HELD, _REFUSED
+
+    def __init__(self, node):
+        from geometry_msgs.msg import Vector3Stamped
+        self.lock = threading.Lock()
+        self.watch: set[int] = set()
+        self.hit = threading.Event()
+        self.sub = node.create_subscription(Vector3Stamped, "seat/applied", self._on,
+                                            _qos(True, 10000))
+
+    def _on(self, msg):
+        if msg.vector.x not in self.APPLYING or msg.vector.y < 0:
+            return
+        s = msg.header.stamp
+        j = s.sec * 1_000_000_000 + s.nanosec - int(msg.vector.y) * DT_NS
+        with self.lock:
+            if j in self.watch:
+                self.hit.set()
+
+    def start(self) -> None:
+        with self.lock:
+            self.watch = set()
+            self.hit.clear()
+
+    def add(self, stamp_ns: int) -> None:
+        with self.lock:
+            self.watch.add(stamp_ns)
+
+
 def inject_cmd(args) -> int:
-    """Answer each plant state with a (corrupted) command: the injector is the controller."""
+    """Answer each plant state with a (corrupted) command: the injector is the controller.
+
+    A kind in ``--until-applied`` is sent on past its count until the plant's own record
+    (/seat/applied) shows a step that applied one of the block's commands (or
+    ``--until-limit-s`` passed): whether any one command is applied depends on its arriving
+    within the plant's command timeout, so each such kind is known to have been applied."""
     rclpy, stop = _init()
     from geometry_msgs.msg import Vector3Stamped
     from sensor_msgs.msg import JointState
@@ -391,7 +495,10 @@ def inject_cmd(args) -> int:
     node = rclpy.create_node("fault_injector_cmd")
     sub = PolledSubscription(node, JointState, "seat/state", _qos(False, 1))
     pub = node.create_publisher(Vector3Stamped, "seat/actuator_cmd", _qos(True, 12000))
-    ex = _spin_in_background(rclpy, node)   # graph events, not the states
+    watch = _AppliedWatch(node)
+    must_apply = set(args.until_applied or ())
+    confirmed: dict[str, bool] = {}
+    ex = _spin_in_background(rclpy, node)   # graph events and the record, not the states
     _wait_matched(pub, args.subscribers, stop)
     waiter = SubscriptionWaiter(node, [sub])
     log: list[list] = []
@@ -432,10 +539,25 @@ def inject_cmd(args) -> int:
             continue
         if kind not in values:
             raise SystemExit(f"inject cmd: unknown kind {kind!r}")
-        for _ in range(int(count)):
+        watch.start()
+        limit = math.inf
+        i = 0
+        while True:
+            if i >= int(count):
+                if kind not in must_apply:
+                    break
+                if watch.hit.is_set():
+                    confirmed[kind] = True
+                    break
+                limit = min(limit, time.monotonic() + args.until_limit_s)
+                if time.monotonic() > limit:
+                    confirmed[kind] = False
+                    break
             s = next_state()
             if s is None:
                 break
+            i += 1
+            watch.add(s)
             if kind == "future":
                 send(s + 100 * DT_NS, kind, values[kind])
             elif kind == "backwards":
@@ -448,7 +570,7 @@ def inject_cmd(args) -> int:
     sent: dict[str, int] = {}
     for _s, k, _u, _r in log:
         sent[k] = sent.get(k, 0) + 1
-    _write_log(args.log, {"sent": sent, "commands": log})
+    _write_log(args.log, {"sent": sent, "commands": log, "confirmed": confirmed})
     ex.shutdown(timeout_sec=1.0)
     sub.destroy()
     node.destroy_node()
@@ -684,6 +806,40 @@ class Graph:
                          timeout_s, need=("sim",))
 
 
+class Record:
+    """The plant's own record of one plant run: per recorded step k -> k+1 (k from the run's
+    first state ``t0``), ``stamp`` (state k), ``pub`` (publish time), ``u`` applied, ``why``
+    (seat_sim.interfaces.APPLIED_*), ``age`` (k minus the state the command answered, -1
+    none); and the run's recorded states ``state_k``, ``x`` (n, 7), ``state_pub``."""
+
+    def __init__(self, **kw) -> None:
+        self.__dict__.update(kw)
+        self.j = self.k - self.age                      # the state each command answered
+        self._row = {int(k): i for i, k in enumerate(self.state_k.tolist())}
+
+    def state(self, k: int):
+        """The recorded state k, or None if the recorder lost it."""
+        i = self._row.get(int(k))
+        return None if i is None else self.x[i]
+
+    def steps_of(self, t_from_ns: int, t_to_ns: int) -> np.ndarray:
+        """Mask of the steps the plant decided in [t_from_ns, t_to_ns) of the system clock:
+        the record of a step is published (``pub``) the moment the plant chose its command.
+        (Not the stamps: they are the steps' deadlines, and a plant that overruns decides
+        its steps late.)"""
+        return (self.pub >= t_from_ns) & (self.pub < t_to_ns)
+
+    def holes_between(self, k_lo: int, k_hi: int) -> int:
+        """Steps strictly between k_lo and k_hi missing from the record."""
+        inside = int(((self.k > k_lo) & (self.k < k_hi)).sum())
+        return max(0, k_hi - k_lo - 1 - inside)
+
+    def holes(self, mask=None) -> int:
+        """Steps between the first and last record (of ``mask``) missing from the record."""
+        k = self.k if mask is None else self.k[mask]
+        return 0 if k.size == 0 else int(k[-1] - k[0] + 1 - k.size)
+
+
 class BagStates:
     """Plant and injected messages of a graph bag, decoded with rclpy (BagReader + CDR)."""
 
@@ -694,8 +850,9 @@ class BagStates:
         from sensor_msgs.msg import JointState
         from diagnostic_msgs.msg import DiagnosticArray
         from seatstack.bag.reader import BagReader
+        from seat_sim.interfaces import CMD_NOTICE_PASSIVE
         reader = BagReader(bag_dir)
-        st, cm, self.diagnostics = [], [], []
+        st, cm, ap, self.diagnostics = [], [], [], []
         self.topic_counts: dict[str, int] = {}
         for m in reader.messages():
             self.topic_counts[m.topic] = self.topic_counts.get(m.topic, 0) + 1
@@ -713,7 +870,13 @@ class BagStates:
                 msg = deserialize_message(m.data, Vector3Stamped)
                 s = msg.header.stamp
                 cm.append((s.sec * 1_000_000_000 + s.nanosec, m.log_time_ns,
-                           m.publish_time_ns, msg.vector.z, msg.header.frame_id))
+                           m.publish_time_ns, msg.vector.z, msg.header.frame_id,
+                           msg.vector.x == CMD_NOTICE_PASSIVE))
+            elif m.topic == "/seat/applied":
+                msg = deserialize_message(m.data, Vector3Stamped)
+                s = msg.header.stamp
+                ap.append((s.sec * 1_000_000_000 + s.nanosec, m.publish_time_ns,
+                           msg.vector.z, msg.vector.x, msg.vector.y))
             elif m.topic == "/diagnostics":
                 for d in deserialize_message(m.data, DiagnosticArray).status:
                     lv = d.level
@@ -736,11 +899,36 @@ class BagStates:
         self.cmd_pub = np.array([r[2] for r in cm], dtype=np.int64)
         self.cmd_u = np.array([r[3] for r in cm], dtype=float)
         self.cmd_frame = [r[4] for r in cm]
+        self.cmd_notice = np.array([r[5] for r in cm], dtype=bool)
+        # the plant's own record (/seat/applied), sorted by stamp
+        ap.sort(key=lambda r: r[0])
+        self.ap_stamp = np.array([r[0] for r in ap], dtype=np.int64)
+        self.ap_pub = np.array([r[1] for r in ap], dtype=np.int64)
+        self.ap_u = np.array([r[2] for r in ap], dtype=float)
+        self.ap_why = np.rint(np.array([r[3] for r in ap], dtype=float)).astype(np.int64)
+        self.ap_age = np.rint(np.array([r[4] for r in ap], dtype=float)).astype(np.int64)
 
     def segments(self):
         """Index arrays of each plant run (a restarted plant starts a new one)."""
         from seatstack.soak import plant_segments
         return plant_segments(self.stamp)
+
+    def record(self, seg: int) -> Record:
+        """The plant's record (/seat/applied) of plant run ``seg`` (see :meth:`segments`),
+        with the run's states."""
+        memo = self.__dict__.setdefault("_records", {})
+        if seg in memo:
+            return memo[seg]
+        idx = self.segments()[seg]
+        stamp = self.stamp[idx]
+        t0, last = int(stamp.min()), int(stamp.max())
+        # the record of step k is stamped with state k: on the run's grid, up to its last state
+        m = (self.ap_stamp >= t0) & (self.ap_stamp <= last) & ((self.ap_stamp - t0) % DT_NS == 0)
+        memo[seg] = Record(t0=t0, k=(self.ap_stamp[m] - t0) // DT_NS, stamp=self.ap_stamp[m],
+                           pub=self.ap_pub[m], u=self.ap_u[m], why=self.ap_why[m],
+                           age=self.ap_age[m], state_k=(stamp - t0) // DT_NS, x=self.x[idx],
+                           state_pub=self.pub_ns[idx])
+        return memo[seg]
 
     def diag_of(self, name: str) -> list[dict]:
         return [d for d in self.diagnostics if d["name"].endswith(name)]
@@ -764,6 +952,15 @@ def main(argv: list[str] | None = None) -> int:
         ip.add_argument("--subscribers", type=int, default=2,
                         help="wait for this many subscribers before publishing [2]")
         ip.add_argument("--gap", type=float, default=0.3, help="pause between blocks [s]")
+        ip.add_argument("--until-limit-s", type=float, default=60.0,
+                        help="longest a block goes on past its count for --until[-applied]")
+        if mode == "state":
+            ip.add_argument("--until", type=json.loads, default={},
+                            help='{kind: [status name suffix, counter]}: send the kind until '
+                                 'the counter grew')
+        if mode == "cmd":
+            ip.add_argument("--until-applied", type=json.loads, default=[],
+                            help="[kind, ...]: send the kind until the plant applied one")
     args = p.parse_args(argv)
     return {"listen": listen, "imu": inject_imu, "state": inject_state, "cmd": inject_cmd,
             "outsider": outsider}[args.mode](args)

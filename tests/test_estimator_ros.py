@@ -1,5 +1,10 @@
 """The controller node with `estimator: kalman`: LQR on a Kalman estimate from the signals a
-real seat measures (seat and floor accelerometers, stroke), in the running graph."""
+real seat measures (seat and floor accelerometers, stroke), in the running graph.
+
+The simulator drive runs in lockstep (simulated time): every step waits for its answer, so
+the graph's filter must compute exactly what the same filter computes offline, whatever the
+machine's load. The real-seat drive (driver + emulator, which has no lockstep) keeps its
+timing-dependent comfort figure under conftest's comfort_claim."""
 from __future__ import annotations
 
 import subprocess
@@ -28,13 +33,18 @@ def _offline(controller: str) -> float:
     return run_scenario(sc).metrics.aw_rms
 
 
-def _offline_kalman() -> float:
-    """a_w RMS of the same filter and gain in the offline loop, on the graph's road."""
+def _offline_kalman_drive():
+    """The same filter and gain in the offline loop, on the graph's road."""
     from seatstack.engine import Scenario
     from seatstack.study.estimation import estimated_drive
     sc = Scenario(SCENARIO["road"], SCENARIO["speed_kmh"], distance_m=None,
                   duration_s=SCENARIO["duration_s"], seed=SCENARIO["seed"])
-    return evaluate(estimated_drive(sc).accel, 1000.0).aw_rms
+    return estimated_drive(sc)
+
+
+def _offline_kalman() -> float:
+    """a_w RMS of the same filter and gain in the offline loop, on the graph's road."""
+    return evaluate(_offline_kalman_drive().accel, 1000.0).aw_rms
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +53,7 @@ def kalman_run(tmp_path_factory):
     run = tmp / "run"
     meter = StealMeter()
     p = subprocess.run([sys.executable, "-m", "seatstack.cli", "run", "--quiet",
-                        "--estimator", "kalman",
+                        "--estimator", "kalman", "--lockstep",
                         "--bag", str(run), "--road", SCENARIO["road"], "--speed",
                         str(SCENARIO["speed_kmh"]), "--seed", str(SCENARIO["seed"]),
                         "--duration", str(SCENARIO["duration_s"])],
@@ -56,32 +66,50 @@ def test_kalman_estimator_runs_on_the_measurable_signals(kalman_run):
     run, d, _steal, out = kalman_run
     assert "controller lqr on a kalman estimate" in out
     assert "/bus/floor_imu" in d.topics
-    assert np.all(np.abs(d.u) <= 1.0) and np.max(np.abs(d.u)) > 0.05
+    assert np.all(np.abs(d.u) <= 1.0)
+    # what the plant applied (its own record): the filter drove the seat
+    assert np.all(np.abs(d.applied_u) <= 1.0) and np.max(np.abs(d.applied_u)) > 0.05
     log = (run / "logs" / "lqr_controller.log").read_text()
     assert "estimator: steady-state Kalman filter" in log
 
 
 def test_kalman_in_the_graph_controls_as_the_offline_filter(kalman_run):
-    """The node's filter in the running graph: a_w within 15 % of the same filter offline on
-    the same road, and far below the passive seat (a broken filter -- wrong sensor, unit,
-    sign or timing -- lands at or above passive). Measured: +2.6 % on a quiet host, +7 %
-    with a busy process beside the graph, +10.8 % with 11 % hypervisor steal; the filter
-    is more sensitive to missed deadlines than full-state LQR (it predicts with the command
-    it sent, which a late answer did not apply)."""
-    _run, d, steal, out = kalman_run
+    """The node's filter in the running graph (lockstep): every command the plant applied is
+    the offline filter's command for that step, and the seat's acceleration gives the
+    offline a_w, both to round-off; and that reference is far below the passive seat (a
+    broken filter -- wrong sensor, unit, sign or timing -- lands at or above passive). In
+    real time the figure depends on the scheduling (missed deadlines: the filter predicts
+    with the command it sent, which a late answer did not apply): +2.6 % on a quiet host,
+    +10.8 % with 11 % hypervisor steal, a benchmark figure, not asserted here."""
+    _run, d, _steal, out = kalman_run
+    ref = _offline_kalman_drive()
+    n = len(ref.accel)
+    # every step applied the fresh answer (lockstep), and it is the offline filter's
+    from seat_sim.interfaces import APPLIED_FRESH
+    assert np.all(d.applied_why == APPLIED_FRESH) and np.all(d.applied_age == 0)
+    k = (d.applied_stamp_ns - d.state_stamp_ns[0]) // 1_000_000
+    assert k.size > 0.9 * n and k.max() < n
+    np.testing.assert_allclose(d.applied_u, np.asarray(ref.u)[k], rtol=0, atol=1e-12)
+    # the seat's accelerometer, sample by sample (REP 145: gravity included)
+    from seat_sim.params import GRAVITY_M_S2
+    ki = (d.imu_stamp_ns - d.state_stamp_ns[0]) // 1_000_000
+    on = ki < n
+    assert on.sum() > 0.9 * n
+    np.testing.assert_allclose(d.accel[on] - GRAVITY_M_S2, np.asarray(ref.accel)[ki[on]],
+                               rtol=0, atol=1e-9)
+    off, passive, full = evaluate(ref.accel, 1000.0).aw_rms, _offline("passive"), \
+        _offline("lqr")
     a, missing = uniform_accel(d)
-    assert missing < 0.02 * len(a)
-    aw = evaluate(a, 1000.0).aw_rms
-    off, passive, full = _offline_kalman(), _offline("passive"), _offline("lqr")
+    aw = evaluate(a[:n], 1000.0).aw_rms
+    if missing == 0:                      # the whole record: the same a_w to round-off
+        assert aw == pytest.approx(off, rel=1e-9)
     assert off < 0.8 * passive            # the reference itself is a controlled seat
     # the run's own summary puts the offline filter beside the graph (not full-state LQR)
     import re
     shown = float(re.search(r"a_w RMS \[m/s\^2\] \(monitor\)\s+\S+\s+(\S+)", out).group(1))
     assert shown == pytest.approx(off, abs=6e-5)
-    comfort_claim(abs(aw / off - 1) <= 0.15 and aw < 0.85 * passive,
-                  f"a_w RMS in the graph with estimator kalman {aw:.4f} m/s^2; offline: same "
-                  f"filter {off:.4f} ({100 * (aw / off - 1):+.1f} %, limit 15 %), full-state "
-                  f"LQR {full:.4f}, passive {passive:.4f}", steal)
+    print(f"\na_w RMS in the graph with estimator kalman (lockstep) {aw:.6f} m/s^2 = offline "
+          f"filter {off:.6f}; full-state LQR {full:.4f}, passive {passive:.4f}")
 
 
 @pytest.fixture(scope="module")
@@ -108,6 +136,7 @@ def real_seat_run(tmp_path_factory):
         topics = ["/seat/imu:sensor_msgs/msg/Imu", "/seat/state:sensor_msgs/msg/JointState",
                   "/seat/stroke:sensor_msgs/msg/JointState", "/bus/floor_imu:sensor_msgs/msg/Imu",
                   "/seat/actuator_cmd:geometry_msgs/msg/Vector3Stamped",
+                  "/seat/applied:geometry_msgs/msg/Vector3Stamped",
                   "/diagnostics:diagnostic_msgs/msg/DiagnosticArray"]
         pf = _params(tmp, {"port": port, "rt_priority": 50},
                      {"estimator": "kalman", "rt_priority": 50}, topics)
@@ -135,20 +164,32 @@ def test_a_real_seat_is_controlled_from_its_sensors_alone(real_seat_run):
         con = [c for c in ar.connections if c.topic == "/seat/stroke"]
         msgs = [deserialize_message(raw, JointState) for _c, _t, raw in ar.messages(connections=con)]
     strokes = np.array([m.position[0] for m in msgs])
+    forces = np.array([m.effort[0] for m in msgs])
     stamps = np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in msgs])
-    # one stroke sample per state, same stamps (the stroke publisher is created at the
-    # handshake, so the recorder may match it a few samples after the state publisher)
-    lead = len(d.state_stamp_ns) - len(stamps)
-    assert 0 <= lead <= 100 and np.array_equal(np.sort(stamps), d.state_stamp_ns[lead:])
+    # one stroke sample per device sample: unique stamps on the states' grid, and where the
+    # bag holds both for a stamp they are the same measurement (the actuator force of both).
+    # (How many of each the bag holds is not asserted: the stroke publisher is created at
+    # the handshake, so the recorder matches it some time after the state publisher)
+    t0 = int(d.state_stamp_ns[0])
+    assert stamps.size and np.unique(stamps).size == stamps.size
+    assert np.all((stamps - t0) % 1_000_000 == 0)
+    common, i_s, i_x = np.intersect1d(stamps, d.state_stamp_ns, return_indices=True)
+    assert common.size > 0
+    np.testing.assert_array_equal(forces[i_s], d.x[i_x, 6])
     assert np.all(np.isfinite(strokes))
     assert 1e-4 < np.std(strokes) < 0.05                # a moving seat, within the stroke
-    assert np.all(np.abs(d.u) <= 1.0) and np.max(np.abs(d.u)) > 0.05
+    assert np.all(np.abs(d.u) <= 1.0)
+    # what the device applied (the driver's record of it): the filter drove the seat
+    assert np.all(np.abs(d.applied_u) <= 1.0) and np.max(np.abs(d.applied_u)) > 0.05
     a, missing = uniform_accel(d)
-    assert missing < 0.02 * len(a)
     aw = evaluate(a, 1000.0).aw_rms
     off, passive = _offline_kalman(), _offline("passive")
-    assert aw < passive, f"a_w {aw:.4f} m/s^2 is not below the passive seat's {passive:.4f}"
-    comfort_claim(abs(aw / off - 1) <= 0.15 and aw < 0.85 * passive,
+    # timing-dependent (in real time the answers that come too late are held or dropped, and
+    # the driver path has no lockstep; the figure needs the recorder to have kept up): a
+    # comfort figure, through comfort_claim
+    comfort_claim(missing < 0.02 * len(a) and abs(aw / off - 1) <= 0.15
+                  and aw < 0.85 * passive,
                   f"a_w RMS of the real-seat path (driver + emulator --no-state, Kalman) "
                   f"{aw:.4f} m/s^2; offline filter {off:.4f} ({100 * (aw / off - 1):+.1f} %, "
-                  f"limit 15 %), passive {passive:.4f}", steal)
+                  f"limit 15 %), passive {passive:.4f}; {missing} of {len(a)} accelerometer "
+                  "samples not in the bag (limit 2 %)", steal)

@@ -7,14 +7,24 @@ Two graph runs, shared by the tests below (module-scoped fixtures):
   corrupted IMU samples and states injected, the simulator SIGKILLed and a new one started,
   corrupted commands injected (tests/inject.py), and finally the recorder SIGKILLed, so
   every assertion on this run reads a *recovered* bag.
-* ``launcher_run``: ``seatstack run`` on a D road with an aggressive sky-hook gain,
-  interrupted with SIGINT (stroke guard + clean stop).
+* ``launcher_run``: ``seatstack run --lockstep`` on a D road with an aggressive sky-hook
+  gain, interrupted with SIGINT (stroke guard + clean stop).
 
-What happened is read from the recorded bag and from /diagnostics (a listener process logs
-every status), never from printed output. The plant's actuator force is a first-order lag,
-``Fa[k+1] = a Fa[k] + b u[k]``, so the command the plant applied on every step is recovered
-exactly from the recorded states (seatstack.soak.bagcheck); nothing here depends on how
-fast the machine is, only on counted steps and messages.
+What the plant did is read from its own record, ``/seat/applied`` (docs/interfaces.md): for
+every step the command it applied, why, and the age of that command. The recorder's copy of
+the commands is used only for what the controllers *sent*; it can lack the last commands of
+a SIGKILLed controller (a fact of DDS), the plant's record cannot. The record is checked
+against the physics independently: the actuator force is a first-order lag, ``Fa[k+1] = a
+Fa[k] + b u[k]``, so the command applied over each step also follows exactly from two
+recorded states (seatstack.soak.bagcheck).
+
+Nothing here asserts a figure that depends on how fast the machine is: the plant's rule
+(which command, and u = 0 from exactly one command timeout on), exact values (the control
+law's output, the clamp, the physics), counters, and what the fixture waited for. Where a
+test needs a fault to have had an effect that depends on timing (an injected sample taken
+by a best-effort reader, a command applied within the timeout), the fixture waits for it, or
+the injector repeats it until the node under test reports it; the durations are printed as
+figures, not asserted.
 """
 from __future__ import annotations
 
@@ -30,12 +40,14 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-from conftest import StealMeter, comfort_claim  # noqa: E402
-from inject import (CMD_BURST_U, CMD_VALUES, FAKE_X, HUGE_X, BagStates, Graph)  # noqa: E402
+from inject import CMD_BURST_U, CMD_VALUES, BagStates, Graph  # noqa: E402
 
+from seat_sim.interfaces import (APPLIED_CONFLICT, APPLIED_FRESH, APPLIED_HELD,  # noqa: E402
+                                 APPLIED_PASSIVE, APPLIED_REFUSED)
 from seat_sim.params import TABLE1  # noqa: E402
 from seatstack.launch.graph import RunOptions  # noqa: E402
-from seatstack.soak import ActuatorModel, applied_commands, watchdog_trips  # noqa: E402
+from seatstack.soak import (ActuatorModel, applied_commands, passive_trips,  # noqa: E402
+                            rule_violations)
 
 pytestmark = pytest.mark.ros
 
@@ -46,6 +58,11 @@ DT = 1_000_000
 TIMEOUT_STEPS = 10          # command_timeout_s = 10 ms at 1 kHz
 KA = TABLE1.ka
 TOL = 1e-9
+#: steps that applied a command (the fresh one, or the one held)
+APPLYING = (APPLIED_FRESH, APPLIED_HELD, APPLIED_REFUSED)
+#: fresh steps the plant must count (steps - missed_steps on /diagnostics) before a phase
+#: that follows a restart goes on: "control resumed" is then something the fixture saw
+RESUMED_FRESH = 50
 #: the unbounded drive of the hand-started graphs (stopped by the test)
 UNBOUNDED = {"seat_sim": {"duration_s": 0.0}, "road_profile": {"duration_s": 0.0}}
 
@@ -61,6 +78,15 @@ def _k(stamp_ns, t0_ns) -> np.ndarray:
 def _seatstack(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
     return subprocess.run([*SEATSTACK, *args], capture_output=True, text=True,
                           timeout=timeout, env=dict(os.environ))
+
+
+def _fresh(status: dict | None) -> int:
+    """Fresh steps the plant has counted: every step is counted in ``steps``, every step
+    without the command answering its state in ``missed_steps``."""
+    if status is None:
+        return 0
+    v = status["values"]
+    return int(v.get("steps", 0)) - int(v.get("missed_steps", 0))
 
 
 class Phase:
@@ -92,14 +118,28 @@ def _run_phase(ph: Phase, name: str, fn) -> None:
 
 
 # ============================================================================ graph_run
-IMU_PLAN = [["nan", 20], ["inf", 20], ["frame", 20], ["future", 20], ["backwards", 20],
-            ["pause", 1.6], ["burst", 10000]]
+#: IMU: the small blocks (each sample reaches the monitor: reliable, counted exactly), then
+#: the burst (the monitor's reader keeps the newest 2000)
+IMU_SMALL = [["nan", 20], ["inf", 20], ["frame", 20], ["future", 20], ["backwards", 20]]
+IMU_BURST = [["burst", 10000]]
+IMU_KEYS = {"nonfinite": ("nan", "inf"), "frame": ("frame",), "future": ("future",),
+            "backwards": ("backwards",)}
 STATE_PLAN = [["nan", 20], ["inf", 20], ["huge", 20], ["malformed", 20], ["frame", 20],
               ["future", 20], ["backwards", 20], ["burst", 10000]]
+#: the controller's counters that confirm it took each kind (its state input is best effort
+#: depth 1: any one injected state may be replaced by the next plant state before it is taken)
+STATE_UNTIL = {"nan": ["lqr_controller", "state_nonfinite"],
+               "malformed": ["lqr_controller", "state_malformed"],
+               "frame": ["lqr_controller", "state_frame"]}
 CMD_PLAN = [["valid", 60], ["pos5", 40], ["valid", 20], ["neg5", 40], ["valid", 20],
             ["nan", 30], ["valid", 20], ["inf", 20], ["ninf", 20], ["valid", 20],
             ["frame", 30], ["valid", 20], ["future", 20], ["backwards", 20], ["valid", 20],
             ["burst", 10000], ["valid", 80]]
+#: the kinds the plant must have applied at least once (whether any one command is applied
+#: depends on its arriving within the command timeout: the injector repeats until one is)
+CMD_UNTIL_APPLIED = ["valid", "pos5", "neg5"]
+#: commands that answer the state of their own stamp (future/backwards/burst do not)
+OWN_STAMP = ("valid", "pos5", "neg5", "nan", "inf", "ninf", "frame")
 
 
 @pytest.fixture(scope="module")
@@ -113,20 +153,32 @@ def graph_run(tmp_path_factory):
     8. recorder SIGKILL: the bag read by every test is the *recovered* one.
     """
     root = tmp_path_factory.mktemp("faults") / "run"
-    opt = RunOptions(road="C", speed_kmh=60, controller="lqr", duration_s=20.0, seed=1)
+    # normal scheduling (the graph at nice -10, Graph.NICE), not the real-time profile: what
+    # is asserted here holds by design under any scheduling, and on a 2-core machine the
+    # profile's SCHED_FIFO threads of plant and controller can take both cores from the
+    # recorder (which then drops samples) and from a restarting controller
+    opt = RunOptions(road="C", speed_kmh=60, controller="lqr", duration_s=20.0, seed=1,
+                     rt=False)
     g = Graph(root, opt, overrides=UNBOUNDED)
     ph = Phase()
     d = g.diag
 
-    def inject(kind: str, plan, name: str) -> dict:
+    def inject(kind: str, plan, name: str, *extra: str) -> dict:
         log = root / f"{name}.json"
-        p = g.script(name, kind, "--plan", json.dumps(plan), "--log", str(log))
-        rc = p.wait(180)
+        p = g.script(name, kind, "--plan", json.dumps(plan), "--log", str(log), *extra)
+        rc = p.wait(300)
         assert rc == 0, g.log_tail(name)
         return json.loads(log.read_text())
 
     def answering(since: int = 0, n: int = 300):
         return lambda: g.value(d.last("lqr_controller", since), "commands") >= n
+
+    def resumed(base: dict | None, since: int, what: str, timeout_s: float = 120) -> dict:
+        """Wait until the plant has counted RESUMED_FRESH fresh steps since status ``base``."""
+        n0 = _fresh(base)
+        return g.wait(what, lambda: next(
+            (s for s in reversed(d.of("seat_sim", since)) if _fresh(s) - n0 >= RESUMED_FRESH),
+            None), timeout_s, need=("sim",))
 
     def controller_kill():
         ph.t["ctl_kill"] = g.kill("controller")
@@ -136,27 +188,36 @@ def graph_run(tmp_path_factory):
         time.sleep(0.3)
         ph.data["alive_after_ctl_kill"] = {n: g.alive(n) for n in
                                            ("sim", "road", "monitor", "recorder")}
+        # the plant's counters from after the switch to u = 0 (the ERROR carries them): the
+        # fresh steps counted from here on are the restarted controller's
+        base = d.last("seat_sim")
         ph.t["ctl_restart"] = _now()
         g.start("controller")
         g.wait("the restarted controller answering", answering(ph.t["ctl_restart"], 500), 120,
                need=("controller", "sim"))
+        resumed(base, ph.t["ctl_restart"], "the plant applying the restarted controller")
+        ph.t["ctl_resumed"] = _now()
 
     def rogue():
+        ph.data["ctl_at_rogue_start"] = d.last("lqr_controller")
         ph.t["rogue_start"] = _now()
         g.start("rogue", "-r", "__node:=rogue_controller", module=Graph.MODULES["controller"])
         ph.data["conflict_status"] = g.wait("the plant's conflict ERROR", lambda: next(
             (s for s in d.of("seat_sim", ph.t["rogue_start"])
              if s["level"] == 2 and "publishers on" in s["message"]), None), 120,
             need=("rogue", "sim"))
-        g.wait("the second controller publishing", lambda: g.value(
-            d.last("rogue_controller"), "commands") >= 300, 120, need=("rogue", "sim"))
+        ph.data["rogue_status"] = g.wait("the second controller publishing", lambda: next(
+            (s for s in d.of("rogue_controller") if g.value(s, "commands") >= 300), None),
+            120, need=("rogue", "sim"))
+        ph.data["ctl_in_conflict"] = d.last("lqr_controller")
         ph.t["rogue_stop"] = _now()
         ph.data["rogue_rc"] = g.stop("rogue")
         ph.t["rogue_gone"] = _now()
-        g.wait("the plant back to one publisher", lambda: next(
-            (s for s in d.of("seat_sim", ph.t["rogue_gone"] + 200_000_000)
+        single = g.wait("the plant back to one publisher", lambda: next(
+            (s for s in d.of("seat_sim", ph.t["rogue_gone"])
              if "publishers" not in s["message"]), None), 60, need=("sim",))
-        time.sleep(0.8)
+        ph.t["rogue_single"] = single["t_ns"]
+        resumed(single, single["t_ns"], "the plant applying commands again")
         ph.t["rogue_done"] = _now()
 
     def monitor_kill():
@@ -174,20 +235,33 @@ def graph_run(tmp_path_factory):
                                     for f in (root / "comfort").glob("*.mcap")}
 
     def imu():
-        ph.data["mon_before"] = d.last("comfort")
-        ph.data["imu"] = log = inject("imu", IMU_PLAN, "inject_imu")
-        small_end = max(b[3] for b in log["blocks"] if b[0] != "burst")
-        burst_start = min(b[2] for b in log["blocks"] if b[0] == "burst")
-        ph.data["mon_small"] = next(s for s in reversed(d.of("comfort", small_end + 100_000_000))
-                                    if s["t_ns"] < burst_start)
+        # the counters before (a status received before the first sample was sent), after
+        # the small blocks (each sample is delivered: reliable, and the monitor's reader is
+        # deeper than the 100 samples) and after the burst
+        before = ph.data["mon_before"] = d.last("comfort")
+        small = inject("imu", IMU_SMALL, "inject_imu")
+        sent = small["sent"]
+        want = {key: sum(sent.get(k, 0) for k in kinds) for key, kinds in IMU_KEYS.items()}
+        ph.data["mon_small"] = g.wait("the monitor counting the small blocks", lambda: next(
+            (s for s in reversed(d.of("comfort")) if all(
+                _delta(before, s, f"dropped_{key}") >= n for key, n in want.items())), None),
+            60, need=("monitor",))
+        small_status = ph.data["mon_small"]
+        burst = inject("imu", IMU_BURST, "inject_imu_burst")
+        ph.data["imu"] = {"sent": {**sent, **burst["sent"]}}
         t = _now()
-        ph.data["mon_after"] = g.wait("monitor status", lambda: d.last(
-            "comfort", t + 200_000_000), 30, need=("monitor",))
+        # the burst cycles through the four kinds, so the newest samples the reader keeps
+        # hold each of them: wait until each was counted and real samples are weighted again
+        ph.data["mon_after"] = g.wait("the monitor counting the burst", lambda: next(
+            (s for s in reversed(d.of("comfort", t)) if all(
+                _delta(small_status, s, f"dropped_{key}") >= 1 for key in IMU_KEYS)
+             and _delta(small_status, s, "samples") > 0), None), 60, need=("monitor",))
 
     def state():
         ph.data["ctl_before"] = d.last("lqr_controller")
         ph.t["state_start"] = _now()
-        ph.data["state"] = inject("state", STATE_PLAN, "inject_state")
+        ph.data["state"] = inject("state", STATE_PLAN, "inject_state",
+                                  "--until", json.dumps(STATE_UNTIL))
         ph.t["state_end"] = _now()
         ph.data["ctl_after"] = g.wait("controller status", lambda: d.last(
             "lqr_controller", ph.t["state_end"] + 200_000_000), 30, need=("controller",))
@@ -212,23 +286,28 @@ def graph_run(tmp_path_factory):
         g.wait("the controller answering the new plant", lambda: next(
             (s for s in d.of("lqr_controller", ph.t["sim_restart"])
              if s["message"].startswith("running")), None), 60, need=("controller", "sim"))
+        # a new process: its counters start at 0
+        resumed(None, ph.t["sim_restart"], "the new plant applying the controller")
         ph.t["sim_resumed"] = _now()
 
     def cmd():
         ph.data["ctl_rc"] = g.stop("controller")          # the injector takes its place
         t = _now()
+        ph.t["ctl_stop"] = t
         g.wait("the plant passive without a controller", lambda: next(
             (s for s in d.of("seat_sim", t) if "stale command" in s["message"]), None), 30,
             need=("sim",))
         ph.data["sim_before"] = d.last("seat_sim")
         ph.t["cmd_start"] = _now()
-        ph.data["cmd"] = inject("cmd", CMD_PLAN, "inject_cmd")
+        ph.data["cmd"] = inject("cmd", CMD_PLAN, "inject_cmd",
+                                "--until-applied", json.dumps(CMD_UNTIL_APPLIED))
         ph.t["cmd_end"] = _now()
         ph.data["sim_after"] = g.wait("plant status", lambda: d.last(
             "seat_sim", ph.t["cmd_end"] + 200_000_000), 30, need=("sim",))
 
     def recorder_kill():
         ph.data["alive_end"] = {n: g.alive(n) for n in ("sim", "road", "monitor", "recorder")}
+        ph.data["sim_at_rec_kill"] = d.last("seat_sim")
         ph.t["rec_kill"] = g.kill("recorder")
         time.sleep(1.5)
 
@@ -245,6 +324,8 @@ def graph_run(tmp_path_factory):
                 ph.errors[name] = "skipped: " + ph.errors["sim_kill"]
                 continue
             _run_phase(ph, name, fn)
+            if name == "rogue" and g.alive("rogue"):
+                g.stop("rogue")           # a failed phase must not leave it fighting the rest
         ph.data["sim_status_end"] = d.last("seat_sim")
         ph.data["rc"] = {n: g.stop(n) for n in ("sim", "controller", "road", "monitor")}
         _print_times(ph)
@@ -256,50 +337,139 @@ def graph_run(tmp_path_factory):
     return g, ph, bag
 
 
-def _plant(bag: BagStates, seg: int = 0):
-    idx = bag.segments()[seg]
-    return bag.stamp[idx], bag.x[idx], bag.pub_ns[idx], bag.log_ns[idx]
+# ------------------------------------------------------------------ the plant's record
+_LAW: dict[int, np.ndarray] = {}
+
+
+def _law_u(rec) -> np.ndarray:
+    """The LQR law's command for every recorded state of ``rec`` (the graph's controller is
+    the default LQR: stateless, so its answer to a state is a function of that state)."""
+    key = id(rec)
+    if key not in _LAW:
+        from seat_control.controllers import make_controller
+        law = make_controller("lqr")
+        _LAW[key] = np.array([law.command(x) for x in rec.x])
+    return _LAW[key]
+
+
+def _law_check(rec, mask, expected=None) -> tuple[int, int, list]:
+    """Steps of ``mask`` that applied a command: the command applied must be the control
+    law's output for the state it answered (k - age) -- an answer to anything else (an
+    injected state, a corrupted command) would differ. ``expected`` maps the stamp of a state
+    to a value that replaces the law there (the command injector's own answers). Returns
+    (steps checked, steps whose answered state the recorder lost, mismatches)."""
+    law = _law_u(rec)
+    bad, lost, checked = [], 0, 0
+    idx = np.flatnonzero(mask & np.isin(rec.why, APPLYING))
+    for i in idx:
+        j = int(rec.j[i])
+        s = rec.t0 + j * DT
+        if expected is not None and s in expected:
+            want = expected[s]
+        else:
+            row = rec._row.get(j)
+            if row is None:
+                lost += 1
+                continue
+            want = law[row]
+        checked += 1
+        if not (isinstance(want, float) and abs(rec.u[i] - want) <= 1e-12):
+            bad.append((int(rec.k[i]), j, float(rec.u[i]), want))
+    return checked, lost, bad
+
+
+def _decided(rec, k: int) -> int:
+    """When the plant decided step k (its record's publish time), or of the first recorded
+    step after it; the end of time after the last."""
+    i = int(np.searchsorted(rec.k, k))
+    return int(rec.pub[i]) if i < rec.k.size else 2**63 - 1
+
+
+def _the_kill_trip(rec, t_restart_ns: int):
+    """The switch to u = 0 after the controller's SIGKILL: the passive stretch the plant was
+    in when the controller was restarted (the old one had been dead and timed out for 0.3 s
+    by then, the new one was not running yet). By the plant's decisions, not the stamps."""
+    trips = [t for t in passive_trips(rec.stamp, rec.why, rec.age, rec.u, t0_ns=rec.t0)
+             if _decided(rec, t.k_onset) <= t_restart_ns
+             < _decided(rec, t.k_onset + t.passive_steps)]
+    assert len(trips) == 1, f"no single passive stretch spans the restart: {trips}"
+    return trips[0]
+
+
+def test_the_plants_record_follows_its_rule_and_the_physics(graph_run):
+    """Every recorded step obeys the plant's command rule, and the command the record says
+    was applied is the one the recorded actuator force shows (Fa[k+1] = a Fa[k] + b u[k])."""
+    g, ph, bag = graph_run
+    lines = []
+    for seg in range(len(bag.segments())):
+        rec = bag.record(seg)
+        assert rec.k.size > 0, f"plant run {seg + 1}: no /seat/applied in the bag"
+        bad = rule_violations(rec.why, rec.age, rec.u, TIMEOUT_STEPS)
+        assert bad.size == 0, [(int(rec.k[i]), int(rec.why[i]), int(rec.age[i]),
+                                float(rec.u[i])) for i in bad[:5]]
+        ap = applied_commands(rec.t0 + rec.state_k * DT, rec.x[:, 6], MODEL)
+        pos = np.searchsorted(rec.k, ap.k0)
+        pos = np.minimum(pos, rec.k.size - 1)
+        both = (ap.n == 1) & (rec.k[pos] == ap.k0)
+        assert both.sum() > 0
+        err = np.abs(ap.u[both] - rec.u[pos[both]])
+        assert err.max() <= TOL, f"plant run {seg + 1}: the force shows another command " \
+            f"than the record at k = {int(ap.k0[both][np.argmax(err)])} ({err.max():.3g})"
+        lines.append(f"run {seg + 1}: {rec.k.size} steps recorded ({rec.holes()} lost), "
+                     f"{int(both.sum())} checked against the force (max |du| "
+                     f"{err.max():.1e})")
+    print("\nthe plant's record: " + "; ".join(lines))
 
 
 def test_controller_sigkill_plant_applies_zero_within_the_timeout(graph_run):
     g, ph, bag = graph_run
     ph.require("controller_kill")
-    stamp, x, _pub, _log = _plant(bag)
-    t0 = int(stamp[0])
-    old = bag.cmd_log < ph.t["ctl_restart"]
-    k_last = int(_k(bag.cmd_stamp[old].max(), t0))
-    new_cmds = _k(bag.cmd_stamp[~old], t0)
-    k_new = int(new_cmds.min())
-    trips = [t for t in watchdog_trips(stamp, x[:, 6], bag.cmd_stamp, bag.cmd_u, MODEL)
-             if t.k_onset <= k_new]
-    trip = trips[-1]                        # the last switch to u = 0 before the restart
-    assert trip.k_applied >= 0, f"the recorder lost the commands before the trip: {trip}"
-    # pure decay from the onset to the restarted controller: u = 0 on every step
-    ap = applied_commands(stamp, x[:, 6], MODEL)
-    win = (ap.k0 >= trip.k_onset) & (ap.k0 + ap.n <= k_new)
-    assert win.sum() > 100 and ap.zero[win].all()
-    # u = 0 within the timeout of the last command the plant applied, and so within the
-    # timeout of the last one the controller sent (the plant may not have had the very last
-    # ones in time on a loaded machine: it then went passive earlier)
-    assert 1 <= trip.steps <= TIMEOUT_STEPS, trip
-    assert trip.k_onset <= k_last + TIMEOUT_STEPS, (trip, k_last)
-    # when the plant had taken the last command fresh it held it exactly 9 more steps
-    fresh = (ap.k0 == k_last) & (ap.n == 1)
-    u_last = bag.cmd_u[old][np.argmax(bag.cmd_stamp[old])]
-    if trip.k_cmd == k_last and fresh.any() and abs(ap.u[fresh][0] - u_last) < TOL:
-        assert trip.steps == TIMEOUT_STEPS
+    rec = bag.record(0)
+    trip = _the_kill_trip(rec, ph.t["ctl_restart"])
+    # u = 0 from exactly one command timeout after the state the held command answered (the
+    # plant's rule; the record holds that step unless the recorder lost it, and then the
+    # switch lies between the last step recorded before and this one) ...
+    if trip.exact:
+        assert trip.steps == TIMEOUT_STEPS, trip
+    else:
+        assert trip.steps_min <= TIMEOUT_STEPS <= trip.steps, trip
+    # ... and on every step until a controller answered again; the command held until then
+    # was the killed controller's answer to that state (the law's output)
+    stretch = (rec.k >= trip.k_onset) & (rec.k < trip.k_onset + trip.passive_steps)
+    assert np.all(rec.why[stretch] == APPLIED_PASSIVE) and np.all(rec.u[stretch] == 0.0)
+    # (a command that reaches the plant already older than the timeout is taken, never
+    # applied: the held command can only get newer, and stays at least the timeout old)
+    js = rec.j[stretch]
+    assert js[0] == trip.k_cmd and np.all(np.diff(js) >= 0), js
+    assert np.all(rec.age[stretch] >= TIMEOUT_STEPS)
+    held = np.isin(rec.why, APPLYING) & (rec.j == trip.k_cmd)
+    if trip.exact:          # the step before the switch is recorded: it applied that command
+        assert held.any(), "the record holds no step that applied the command held last"
+    checked, _lost, bad = _law_check(rec, held)
+    assert not bad, bad
+    assert trip.resumed, "the plant did not leave u = 0 after the restart"
+    onset_ms = (_decided(rec, trip.k_onset) - ph.t["ctl_kill"]) / 1e6
     ph.data["ctl_trip"] = trip
+    # the command held last vs the recorder's copy of the commands: a SIGKILL can land after
+    # a command reached the plant and before it reached the recorder (a fact of DDS)
+    stamp_held = rec.t0 + trip.k_cmd * DT
+    in_copy = bool(np.any((bag.cmd_stamp == stamp_held) & ~bag.cmd_notice))
+    old_cmds = bag.cmd_stamp[(bag.cmd_log < ph.t["ctl_restart"]) & ~bag.cmd_notice]
+    last_copy = int(_k(old_cmds.max(), rec.t0)) if old_cmds.size else trip.k_cmd
     gone = [s["t_ns"] for s in g.diag.of("graph: seat/actuator_cmd", ph.t["ctl_kill"])
             if int(s["values"]["publishers"]) == 0]
     ghost = f"; its publisher left the graph {(gone[0] - ph.t['ctl_kill']) / 1e9:.1f} s " \
         "after the kill" if gone else ""
-    print(f"\ncontroller SIGKILL: u = 0 from {trip.steps} steps ({trip.reaction_ms:.0f} ms) "
-          f"after the last command{ghost}")
-    # /diagnostics: the plant's ERROR naming the stale command, in the bag and live
+    print(f"\ncontroller SIGKILL: u = 0 {trip.steps} steps after the state the held command "
+          f"answered ({'exact' if trip.exact else 'bound'}), {onset_ms:+.0f} ms from the kill; "
+          f"that command {'is' if in_copy else 'is not'} in the recorder's copy (its last "
+          f"command there: {last_copy - trip.k_cmd:+d} steps){ghost}")
+    # /diagnostics: the plant's ERROR naming the stale command, in the bag and live, with
+    # the age the record shows
     errs = [s for s in bag.diag_of("seat_sim") if s["level"] == 2
             and "stale command" in s["message"] and s["t_ns"] > ph.t["ctl_kill"]]
     assert errs and "seat/actuator_cmd" in errs[0]["message"]
-    assert float(errs[0]["values"]["command_age_ms"]) == pytest.approx(10.0)
+    assert float(errs[0]["values"]["command_age_ms"]) == pytest.approx(TIMEOUT_STEPS * 1.0)
     # road, plant, monitor and recorder kept running
     assert all(ph.data["alive_after_ctl_kill"].values()), ph.data["alive_after_ctl_kill"]
     for node in ("road_profile", "seat_sim", "comfort"):
@@ -309,95 +479,106 @@ def test_controller_sigkill_plant_applies_zero_within_the_timeout(graph_run):
 def test_restarted_controller_resumes_without_a_force_step(graph_run):
     g, ph, bag = graph_run
     ph.require("controller_kill")
-    stamp, x, pub, _log = _plant(bag)
-    t0 = int(stamp[0])
-    ap = applied_commands(stamp, x[:, 6], MODEL)
-    new = bag.cmd_log >= ph.t["ctl_restart"]
-    k_cmd = _k(bag.cmd_stamp, t0)
-    cmd_of: dict[int, float] = {}
-    for k, u, n in zip(k_cmd.tolist(), bag.cmd_u.tolist(), new.tolist()):
-        if n:
-            cmd_of.setdefault(k, u)   # the answer; a later u = 0 is the stale-state watchdog
-    k_new = min(cmd_of)
-    # the new controller's commands are applied fresh by the plant
-    after = (ap.k0 >= k_new) & (ap.n == 1) & (pub[:-1] < ph.t.get("rogue_start", 2**62))
-    fresh = [i for i in np.nonzero(after)[0]
-             if int(ap.k0[i]) in cmd_of and abs(ap.u[i] - cmd_of[int(ap.k0[i])]) < TOL]
-    assert len(fresh) >= 50, f"only {len(fresh)} fresh commands applied after the restart"
-    # No step beyond the normal range. The force cannot jump (a 30 ms lag); what could is
-    # the command: a restarted controller must answer with the control law for the state
-    # it is given, with nothing carried over (no stale state, no integrator). So every
-    # command it sent after the restart is exactly the law's output for that state.
+    rec = bag.record(0)
+    trip = _the_kill_trip(rec, ph.t["ctl_restart"])
+    after = rec.k >= trip.k_onset + trip.passive_steps
+    assert after.any(), "the record ends in the passive stretch after the kill"
+    i0 = int(np.flatnonzero(after)[0])          # the first step that applied a command again
+    assert rec.why[i0] in APPLYING
+    # it answered a state the plant published after the new controller was started
+    row = rec._row.get(int(rec.j[i0]))
+    if row is not None:
+        assert rec.state_pub[row] > ph.t["ctl_restart"]
+    # the fixture waited until the plant had counted RESUMED_FRESH fresh steps after the
+    # switch to u = 0, before the second controller came: the record holds them, each the
+    # law's output for the state it answered (nothing carried over: no stale state, no
+    # integrator in a restarted controller)
+    window = after & rec.steps_of(0, ph.t["rogue_start"])
+    fresh = window & (rec.why == APPLIED_FRESH)
+    assert int(fresh.sum()) + rec.holes(window) >= RESUMED_FRESH, int(fresh.sum())
+    checked, _lost, bad = _law_check(rec, window)
+    assert checked >= 1 and not bad, bad[:5]
+    # what the new controller sent (the recorder's copy) is the law's output too
     from seat_control.controllers import make_controller
     law = make_controller("lqr")
-    state_of = {int(k): x[i] for i, k in enumerate(_k(stamp, t0))}
-    checked = 0
-    for k in sorted(cmd_of)[:2000]:
-        if k in state_of:
-            assert abs(cmd_of[k] - law.command(state_of[k])) < 1e-12, k
-            checked += 1
-    assert checked >= 100
-    k_kill = int(_k(bag.cmd_stamp[~new].max(), t0))
-    before = (ap.k0 < k_kill) & (ap.n == 1)
-    i0 = fresh[0]
-    resumed = np.arange(i0, min(i0 + 1000, ap.k0.size))
-    resumed = resumed[ap.n[resumed] == 1]
-    u_before, u_after = np.abs(ap.u[before]).max(), np.abs(ap.u[resumed]).max()
-    fa_before = np.abs(ap.fa0[before]).max()
-    fa_after = np.abs(ap.fa0[resumed]).max()
-    dfa_after = np.abs(ap.fa1[resumed] - ap.fa0[resumed]).max()
-    ph.data["restart"] = dict(steps=int(ap.k0[i0] - k_kill), u_first=float(ap.u[i0]),
-                              dfa_max=float(dfa_after))
-    print(f"\nrestart: first fresh command {ap.k0[i0] - k_kill} steps after the kill, "
-          f"u = {ap.u[i0]:+.3f}; in the next second: max |u| {u_after:.3f}, |Fa| "
-          f"{fa_after:.0f} N, |dFa| per step {dfa_after:.1f} N; before the kill: max |u| "
-          f"{u_before:.3f}, |Fa| {fa_before:.0f} N; {checked} commands = the law's output")
-    # and the force stays well inside the actuator's range, as before the kill
+    new = (bag.cmd_log >= ph.t["ctl_restart"]) & (bag.cmd_log < ph.t["rogue_start"]) \
+        & ~bag.cmd_notice
+    sent = 0
+    for s, u in zip(bag.cmd_stamp[new].tolist(), bag.cmd_u[new].tolist()):
+        x = rec.state(int(_k(s, rec.t0)))
+        if x is not None:
+            assert abs(u - law.command(x)) < 1e-12, s
+            sent += 1
+    assert sent >= 1
+    # no step beyond the normal range: the force cannot jump (a 30 ms lag), the command is
+    # the law's; in the second after the restart both stay well inside the actuator's range
+    nxt = after & (rec.k < rec.k[i0] + 1000)
+    u_after = float(np.abs(rec.u[nxt]).max())
+    sk = rec.state_k
+    fa = rec.x[(sk >= rec.k[i0]) & (sk < rec.k[i0] + 1000), 6]
+    fa_after = float(np.abs(fa).max()) if fa.size else 0.0
+    before = np.isin(rec.why, APPLYING) & (rec.k < trip.k_onset)
+    u_before = float(np.abs(rec.u[before]).max()) if before.any() else 0.0
+    ph.data["restart"] = dict(steps=int(rec.k[i0] - trip.k_onset), u_first=float(rec.u[i0]))
+    print(f"\nrestart: first command applied {int(rec.k[i0] - trip.k_onset)} steps after "
+          f"u = 0 began, u = {rec.u[i0]:+.3f} (age {int(rec.age[i0])}); in the next second: "
+          f"max |u| {u_after:.3f}, |Fa| {fa_after:.0f} N; before the kill: max |u| "
+          f"{u_before:.3f}; {checked} applied and {sent} sent commands "
+          f"= the law's output")
     assert fa_after < 0.8 * KA and u_after < 0.8
 
 
 def test_second_controller_is_detected_and_the_plant_goes_passive(graph_run):
     g, ph, bag = graph_run
     ph.require("rogue")
-    stamp, x, pub, _log = _plant(bag)
-    t0 = int(stamp[0])
+    rec = bag.record(0)
     st = ph.data["conflict_status"]
     assert "lqr_controller" in st["message"] and "rogue_controller" in st["message"], st
     errs = [s for s in bag.diag_of("seat_sim") if s["level"] == 2
             and "publishers on seat/actuator_cmd" in s["message"]
             and s["t_ns"] > ph.t["rogue_start"]]
     assert errs, "no conflict ERROR on /diagnostics in the bag"
-    t_flag = errs[0]["pub_ns"]
-    ap = applied_commands(stamp, x[:, 6], MODEL)
-    # every step the plant computed while both controllers were up applied u = 0
-    win = (pub[:-1] >= t_flag) & (pub[1:] <= ph.t["rogue_stop"])
-    assert win.sum() >= 50 and ap.zero[win].all(), \
-        f"{int((~ap.zero[win]).sum())} of {int(win.sum())} steps applied a command"
-    # ... and both were publishing then (two commands for the same state; on a loaded
-    # host the two answer the same state less often: 16 of them in one run)
-    in_win = (bag.cmd_log >= t_flag) & (bag.cmd_log <= ph.t["rogue_stop"])
-    _, counts = np.unique(bag.cmd_stamp[in_win], return_counts=True)
-    assert (counts >= 2).sum() >= 5
+    # both were publishing: the second one counted its commands (the fixture waited for 300),
+    # the first one kept answering
+    assert g.value(ph.data["rogue_status"], "commands") >= 300
+    assert g.value(ph.data["ctl_in_conflict"], "commands") > \
+        g.value(ph.data["ctl_at_rogue_start"], "commands")
+    conflict = rec.why == APPLIED_CONFLICT
+    assert conflict.any(), "the record holds no step with the conflict reason"
+    # u = 0 on every such step (the rule), only while the second controller existed: from
+    # after it was started, beginning before it was stopped (the fixture stopped it only
+    # once the plant had reported the conflict), until before the plant reported one
+    # publisher again
+    assert np.all(rec.u[conflict] == 0.0)
+    s = rec.pub[conflict]                      # when the plant decided those steps
+    assert ph.t["rogue_start"] < s.min() < ph.t["rogue_stop"], (s.min(), ph.t)
+    assert s.max() < ph.t["rogue_single"]
+    # the plant's own count agrees with its record (less what the recorder lost)
     end = (ph.data.get("sim_status_before_kill") or ph.data["sim_status_end"])["values"]
-    assert int(end["cmd_conflicts"]) >= 1 and int(end["conflict_steps"]) >= win.sum()
-    # control resumes once the second controller is gone
-    k_cmd = _k(bag.cmd_stamp, t0)
-    cmd_of = dict(zip(k_cmd.tolist(), bag.cmd_u.tolist()))
-    late = (pub[:-1] > ph.t["rogue_gone"] + 500_000_000) & (ap.n == 1)
-    late &= pub[:-1] < ph.t.get("mon_kill", 2**62)
-    fresh = sum(1 for i in np.nonzero(late)[0]
-                if abs(ap.u[i] - cmd_of.get(int(ap.k0[i]), np.nan)) < TOL)
-    assert fresh >= 50
-    # detection time: from the second publisher's appearance in the graph (the listener
-    # polls it every 10 ms) to the plant's ERROR
+    first, last = np.flatnonzero(conflict)[[0, -1]]
+    lo = rec.k[first - 1] if first > 0 else rec.k[first] - 1
+    hi = rec.k[last + 1] if last + 1 < rec.k.size else rec.k[last] + 1
+    n = int(conflict.sum())
+    lost = rec.holes_between(int(lo), int(hi))
+    assert n <= int(end["conflict_steps"]) <= n + lost, (n, lost, end["conflict_steps"])
+    assert int(end["cmd_conflicts"]) >= 1
+    # control resumed once the second controller was gone: the fixture waited for
+    # RESUMED_FRESH fresh steps after the plant reported one publisher again
+    later = (rec.k > rec.k[conflict][-1]) & rec.steps_of(0, ph.t["rogue_done"])
+    fresh = later & (rec.why == APPLIED_FRESH)
+    assert int(fresh.sum()) + rec.holes(later) >= RESUMED_FRESH
+    checked, _lost, bad = _law_check(rec, later)
+    assert checked >= 1 and not bad, bad[:5]
+    # figures: detection after the second publisher appeared in the graph (the listener
+    # polls it every 10 ms), two commands for one state in the recorder's copy
     seen = [s["t_ns"] for s in g.diag.of("graph: seat/actuator_cmd", ph.t["rogue_start"])
             if int(s["values"]["publishers"]) >= 2]
-    assert seen
-    detect_ms = (errs[0]["pub_ns"] - seen[0]) / 1e6
-    ph.data["conflict_detect_ms"] = detect_ms
-    print(f"\nsecond controller: conflict reported {detect_ms:.0f} ms after its publisher "
-          f"appeared; plant passive for {int(win.sum())} published steps")
-    assert detect_ms < 1000
+    detect = f"{(errs[0]['pub_ns'] - seen[0]) / 1e6:.0f} ms" if seen else "?"
+    in_win = (bag.cmd_log >= errs[0]["pub_ns"]) & (bag.cmd_log <= ph.t["rogue_stop"])
+    _, counts = np.unique(bag.cmd_stamp[in_win & ~bag.cmd_notice], return_counts=True)
+    print(f"\nsecond controller: conflict reported {detect} after its publisher appeared; "
+          f"u = 0 on {n} recorded steps; {int((counts >= 2).sum())} states answered twice "
+          "in the recorder's copy")
 
 
 def test_monitor_sigkill_bag_recovers_and_a_restart_never_overwrites(graph_run):
@@ -440,9 +621,10 @@ def test_recorder_sigkill_bag_recovers_up_to_the_last_chunk(graph_run):
     rec = ph.data["recover_graph"]
     assert rec.returncode == 0, rec.stderr
     assert "rebuilt" in rec.stdout and "Traceback" not in rec.stderr
-    # The plant publishes every sample k with stamp t0 + k dt, and its stamps follow the
-    # clock, so what it had published by the time of the kill is known from the stamps:
-    # k = 0 .. (kill - t0) / dt of the plant then running. Recovered = what the bag holds.
+    # What the running plant had published is its own counter: states k = 0 .. published - 1
+    # by its last status before the kill (what it published after that is not counted
+    # here; the stamps would count by the wall clock, which a plant that overruns lags).
+    # Recovered = what the bag holds.
     segs = bag.segments()
     lines, holes = [], 0
     for i, seg in enumerate(segs):
@@ -451,12 +633,13 @@ def test_recorder_sigkill_bag_recovers_up_to_the_last_chunk(graph_run):
         holes += missing
         lines.append(f"plant run {i + 1}: {k.size} of {k[-1] + 1} states, {missing} missing")
     t0 = int(bag.stamp[segs[-1]].min())
-    published = (ph.t["rec_kill"] - t0) // DT + 1
+    published = int(ph.data["sim_at_rec_kill"]["values"]["published"])
     tail = published - (int(bag.stamp[segs[-1]].max()) - t0) // DT - 1
     ph.data["recorder_loss"] = {"tail": int(tail), "holes": holes, "runs": lines}
     print(f"\nrecorder SIGKILL: {'; '.join(lines)}; the tail lost with the open chunk: "
-          f"{tail} states of {published} published by the running plant")
-    assert 0 <= tail <= 1500        # chunk_duration 0.5 s + what the writer had queued
+          f"{tail} of the {published} states the running plant had counted at its last "
+          "status before the kill")
+    assert tail <= 1500        # chunk_duration 0.5 s + what the writer had queued
     # the recording before the tail is complete: the recorder kept up during the run,
     # bursts of 10,000 injected messages included
     total = sum(int(_k(bag.stamp[s].max(), bag.stamp[s].min())) + 1 for s in segs)
@@ -486,31 +669,42 @@ def test_simulator_sigkill_controller_outputs_zero_and_resumes(graph_run):
     segs = bag.segments()
     assert len(segs) == 2, "expected two plant runs (before and after the restart)"
     first, second = (bag.stamp[s] for s in segs)
-    last = int(first.max())
-    last_pub = int(bag.pub_ns[segs[0]][np.argmax(first)])
-    # the controller's watchdog: one more command for the last state answered, u = 0 ...
-    wd = (bag.cmd_stamp == last) & (bag.cmd_u == 0.0)
-    assert wd.any(), "no u = 0 command after the plant died"
-    detect_ms = (bag.cmd_pub[wd].max() - last_pub) / 1e6
-    # ... and nothing else until the new plant's first state
-    between = (bag.cmd_stamp > last) & (bag.cmd_stamp < second.min())
-    assert not between.any()
+    t0 = int(first.min())
+    on_first = (bag.cmd_stamp >= t0) & (bag.cmd_stamp <= first.max() + 1000 * DT) \
+        & ((bag.cmd_stamp - t0) % DT == 0)
+    # the controller's watchdog: one fail-passive notice (vector.x = 1, u = 0, never applied
+    # by a plant) after the plant died ...
+    notices = np.flatnonzero(on_first & bag.cmd_notice & (bag.cmd_pub > ph.t["sim_kill"]))
+    assert notices.size >= 1, "no fail-passive notice after the plant died"
+    i = int(notices[np.argmax(bag.cmd_pub[notices])])
+    assert bag.cmd_u[i] == 0.0
+    # ... stamped with the last state it answered ...
+    answers = on_first & ~bag.cmd_notice & (bag.cmd_pub < bag.cmd_pub[i])
+    assert answers.any(), "the controller answered no state of the first plant"
+    assert bag.cmd_stamp[i] == bag.cmd_stamp[answers].max()
+    # ... and never before the state timeout: it is sent 10 ms (state_timeout_s) after that
+    # answer at the earliest, and the answer after the state was published
+    rec0 = bag.record(0)
+    row = rec0._row.get(int(_k(bag.cmd_stamp[i], t0)))
+    if row is not None:
+        assert bag.cmd_pub[i] - rec0.state_pub[row] >= 10 * DT
+    # nothing else until the new plant's first state
+    first_new_pub = int(bag.pub_ns[segs[1]].min())
+    between = (bag.cmd_pub > bag.cmd_pub[i]) & (bag.cmd_pub < first_new_pub)
+    assert not between.any(), bag.cmd_stamp[between][:5]
+    detect_ms = (bag.cmd_pub[i] - int(bag.pub_ns[segs[0]][np.argmax(first)])) / 1e6
     ph.data["state_detect_ms"] = detect_ms
     print(f"\nsimulator SIGKILL: controller output u = 0 {detect_ms:.1f} ms after the last "
-          f"state ({st['message']})")
-    assert detect_ms >= 10.0        # state_timeout_s: never before the timeout
-    # it answers the new plant, and the new plant applies its commands
-    x2 = bag.x[segs[1]]
-    ap = applied_commands(second, x2[:, 6], MODEL)
-    k_cmd = _k(bag.cmd_stamp, int(second[0]))
-    cmd_of = {int(k): u for k, u in zip(k_cmd, bag.cmd_u) if 0 <= k}
-    pub2 = bag.pub_ns[segs[1]]
-    early = np.nonzero((pub2[:-1] < ph.t.get("cmd_start", 2**62)) & (ap.n == 1)
-                       & ~ap.zero)[0]
-    # applied fresh, or held from one of the last 10 states (its answer came a step late)
-    driven = sum(1 for i in early if any(
-        abs(ap.u[i] - cmd_of.get(int(ap.k0[i]) - d, np.nan)) < TOL for d in range(10)))
-    assert driven >= 50, f"the new plant applied only {driven} commands of the controller"
+          f"recorded state ({st['message']})")
+    # the new plant applies the controller's commands: the fixture waited until it had
+    # counted RESUMED_FRESH fresh steps, before the controller was stopped; each of them is
+    # the law's output for the state it answered
+    rec = bag.record(1)
+    early = rec.steps_of(0, ph.t["ctl_stop"])
+    fresh = early & (rec.why == APPLIED_FRESH)
+    assert int(fresh.sum()) + rec.holes(early) >= RESUMED_FRESH, int(fresh.sum())
+    checked, _lost, bad = _law_check(rec, early)
+    assert checked >= 1 and not bad, bad[:5]
 
 
 def test_corrupted_imu_samples_are_dropped_and_counted(graph_run):
@@ -518,10 +712,13 @@ def test_corrupted_imu_samples_are_dropped_and_counted(graph_run):
     ph.require("imu")
     b, small, after = ph.data["mon_before"], ph.data["mon_small"], ph.data["mon_after"]
     sent = ph.data["imu"]["sent"]
+    # the small blocks: every sample reached the monitor (reliable) and was counted once
     assert _delta(b, small, "dropped_nonfinite") == sent["nan"] + sent["inf"]
     assert _delta(b, small, "dropped_frame") == sent["frame"]
     assert _delta(b, small, "dropped_future") == sent["future"]
     assert _delta(b, small, "dropped_backwards") == sent["backwards"]
+    # the burst: what reached the monitor (its reader keeps the newest 2000) was counted,
+    # never more than was sent
     got = {k: _delta(small, after, f"dropped_{k}") for k in
            ("nonfinite", "frame", "backwards", "future")}
     want = {"nonfinite": sent["burst_nan"], "frame": sent["burst_frame"],
@@ -538,102 +735,81 @@ def test_corrupted_states_are_never_answered_into_the_plant(graph_run):
     g, ph, bag = graph_run
     ph.require("state")
     b, a = ph.data["ctl_before"], ph.data["ctl_after"]
-    for key in ("state_nonfinite", "state_malformed", "state_frame"):
-        assert _delta(b, a, key) >= 1, key
-    assert _delta(b, a, "state_nonfinite") <= 40 + 10000
-    assert bag.n_injected_states >= 100             # the recorder saw them too
-    seg = bag.segments()[0]
-    stamp, x, pub = bag.stamp[seg], bag.x[seg], bag.pub_ns[seg]
-    ap = applied_commands(stamp, x[:, 6], MODEL)
-    _assert_every_step_explained(ap, stamp, bag, window=(ph.t["state_start"],
-                                                        ph.t["state_end"]), pub=pub)
-
-
-def _assert_every_step_explained(ap, stamp, bag, window, pub, legit=None) -> int:
-    """Every step the plant computed in ``window`` applied 0, the held command, or a
-    legitimate command answering one of the last 10 states (the timeout); returns the
-    number of steps checked."""
-    t0 = int(stamp[0])
-    if legit is None:
-        # the controller's answers, less its answers to the injected states (which carry
-        # stamps of real states for the future/backwards kinds): those have known values
-        from seat_control.controllers import make_controller
-        law = make_controller("lqr")
-        fake_u = [law.command(np.array(FAKE_X)), law.command(np.array(HUGE_X))]
-        fake_stamps = set(bag.all_state_stamp[bag.all_state_marker].tolist())
-        k_cmd = _k(bag.cmd_stamp, t0)
-        on_grid = (bag.cmd_stamp - t0) % DT == 0
-        legit = {}
-        for k, s, u, ok in zip(k_cmd.tolist(), bag.cmd_stamp.tolist(), bag.cmd_u.tolist(),
-                               on_grid.tolist()):
-            if not ok or not np.isfinite(u):
-                continue
-            if s in fake_stamps and min(abs(u - f) for f in fake_u) < 1e-12:
-                continue
-            legit.setdefault(k, []).append(u)
-    idx = np.nonzero((pub[:-1] >= window[0]) & (pub[:-1] <= window[1]) & (ap.n == 1))[0]
-    bad, unverifiable = [], 0
-    recorded = set(_k(bag.cmd_stamp, t0).tolist())
-    for i in idx:
-        k, u = int(ap.k0[i]), ap.u[i]
-        cands = [0.0] + ([ap.u[i - 1]] if i > 0 else [])
-        for j in range(k - TIMEOUT_STEPS + 1, k + 1):
-            cands += legit.get(j, [])
-        if min(abs(u - c) for c in cands) <= TOL:
-            continue
-        if not all(j in recorded for j in range(k - TIMEOUT_STEPS + 1, k + 1)):
-            # the recorder lost a command of these 10 states (its reader swamped by a
-            # 10,000-message burst), which may be the one applied: cannot be checked
-            unverifiable += 1
-            continue
-        bad.append((k, u))
-    assert len(idx) >= 50 and not bad, f"{len(bad)} of {len(idx)} steps unexplained: {bad[:5]}"
-    assert unverifiable <= 0.02 * len(idx), f"{unverifiable} steps without recorded commands"
-    if unverifiable:
-        print(f"\n({unverifiable} of {len(idx)} steps could not be checked: the recorder lost "
-              "their commands during the burst)")
-    return len(idx)
+    log = ph.data["state"]
+    # the controller took every kind the injector confirmed (see STATE_UNTIL): non-finite
+    # ones answered with u = 0, malformed and wrong-frame ones dropped; each counted, never
+    # more often than sent
+    assert log["confirmed"] == {k: True for k in STATE_UNTIL}, log["confirmed"]
+    sent = log["sent"]
+    n_nonfinite = sum(sent.get(k, 0) for k in ("nan", "inf", "burst_nan", "burst_inf"))
+    assert 1 <= _delta(b, a, "state_nonfinite") <= n_nonfinite
+    assert 1 <= _delta(b, a, "state_malformed") <= sent["malformed"] + sent["burst_malformed"]
+    assert 1 <= _delta(b, a, "state_frame") <= sent["frame"] + sent["burst_frame"]
+    assert bag.n_injected_states >= 1                # the recorder saw them too
+    # every step the first plant applied a command, the command was the law's output for one
+    # of the plant's own states (k - age): an answer to an injected state never reached the
+    # actuator. Checked over the whole run, the injection included.
+    rec = bag.record(0)
+    checked, lost, bad = _law_check(rec, np.ones(rec.k.size, dtype=bool))
+    assert not bad, f"{len(bad)} of {checked} steps applied another command: {bad[:5]}"
+    window = rec.steps_of(ph.t["state_start"], ph.t["state_end"])
+    in_window, _l, _b = _law_check(rec, window)
+    # (the plant applies a command whenever one arrives within its command timeout; over
+    # the seconds of the injection that happened, or the graph was not controlling at all)
+    assert in_window >= 1, "the plant applied no command during the injection"
+    print(f"\ncorrupted states: {checked} applied commands checked ({in_window} during the "
+          f"injection), {lost} whose state the recorder lost")
 
 
 def test_corrupted_commands_are_clamped_or_dropped_and_counted(graph_run):
     g, ph, bag = graph_run
     ph.require("cmd")
-    log = ph.data["cmd"]["commands"]
+    log = ph.data["cmd"]
+    assert log["confirmed"] == {k: True for k in CMD_UNTIL_APPLIED}, log["confirmed"]
     b, a = ph.data["sim_before"], ph.data["sim_after"]
-    seg = bag.segments()[1]
-    stamp, x, pub = bag.stamp[seg], bag.x[seg], bag.pub_ns[seg]
-    t0 = int(stamp[0])
-    ap = applied_commands(stamp, x[:, 6], MODEL)
-    kinds: dict[int, str] = {}
-    legit: dict[int, list] = {}
-    for s, kind, u, _r in log:
-        k = (s - t0) // DT
-        kinds[k] = kind
-        if kind in ("valid", "pos5", "neg5"):
-            legit.setdefault(k, []).append(max(-1.0, min(1.0, u)))
-    n = _assert_every_step_explained(ap, stamp, bag, (ph.t["cmd_start"], ph.t["cmd_end"]),
-                                     pub, legit=legit)
-    k_of = {int(k): i for i, k in enumerate(ap.k0) if ap.n[i] == 1}
-    applied = {kind: [ap.u[k_of[k]] for k, kk in kinds.items() if kk == kind and k in k_of]
-               for kind in set(kinds.values())}
-    # +-5 reach the actuator as exactly +-1 (clamped); the valid command as itself
-    assert any(abs(u - 1.0) < TOL for u in applied["pos5"])
-    assert max(applied["pos5"]) <= 1.0 + TOL
-    assert any(abs(u + 1.0) < TOL for u in applied["neg5"])
-    assert min(applied["neg5"]) >= -1.0 - TOL
-    assert any(abs(u - CMD_VALUES["valid"]) < TOL for u in applied["valid"])
-    # NaN/Inf, wrong frame, future and backwards stamps and the burst never reach it
-    every = ap.u[(pub[:-1] >= ph.t["cmd_start"]) & (pub[:-1] <= ph.t["cmd_end"])]
-    for kind in ("frame", "future", "backwards"):
-        assert not np.any(np.abs(every - CMD_VALUES[kind]) < TOL), kind
-    assert not np.any(np.abs(every - CMD_BURST_U) < TOL)
-    for kind in ("nan", "inf", "ninf"):
-        assert np.all(np.isfinite(applied[kind]))
-    sent = ph.data["cmd"]["sent"]
+    rec = bag.record(1)
+    # the injector's answers to their own states: what the plant must apply for them (the
+    # clamp to [-1, 1]), or None for a kind it must refuse
+    kind_of: dict[int, str] = {}
+    expected: dict[int, object] = {}
+    for s, kind, u, _r in log["commands"]:
+        if kind in OWN_STAMP:
+            kind_of[s] = kind
+            expected[s] = max(-1.0, min(1.0, u)) if kind in ("valid", "pos5", "neg5") \
+                else None
+    first_injected = min(kind_of)
+    checked, lost, bad = _law_check(rec, np.ones(rec.k.size, dtype=bool), expected)
+    # every step applied either an injector's valid (clamped) answer, or before the
+    # injection the controller's (the law's output): never a NaN/Inf, wrong-frame, future,
+    # backwards or burst command
+    assert not bad, f"{len(bad)} of {checked} steps: {bad[:5]}"
+    applying = np.isin(rec.why, APPLYING)
+    js = rec.t0 + rec.j * DT
+    ctl = applying & ~np.isin(js, list(kind_of))
+    assert np.all(js[ctl] < first_injected)
+    applied = {kind: rec.u[applying & np.isin(js, [s for s, k in kind_of.items()
+                                                    if k == kind])]
+               for kind in set(kind_of.values())}
+    # +-5 reach the actuator as exactly +-1, the valid command as itself (the injector went
+    # on until the plant had applied one of each: CMD_UNTIL_APPLIED)
+    assert applied["pos5"].size and np.all(applied["pos5"] == 1.0)
+    assert applied["neg5"].size and np.all(applied["neg5"] == -1.0)
+    assert applied["valid"].size and np.all(applied["valid"] == CMD_VALUES["valid"])
+    for kind in ("nan", "inf", "ninf", "frame"):
+        assert applied.get(kind, np.zeros(0)).size == 0, kind
+    assert np.all(np.isfinite(rec.u))
+    for v in (CMD_VALUES["frame"], CMD_VALUES["future"], CMD_VALUES["backwards"], CMD_BURST_U):
+        assert not np.any(rec.u == v), v
+    # the plant counted each kind of bad command. At least one of each block reached its
+    # rule: its command input is best effort depth 1, and the last command of a block stays
+    # there until the plant takes it (the next block starts 0.3 s later). The clamp counts
+    # at least the +-5 commands it applied.
+    sent = log["sent"]
     got = {key: _delta(b, a, key) for key in
            ("cmd_clamped", "cmd_nan", "cmd_frame", "cmd_foreign", "cmd_late")}
-    print(f"\ncommands sent {sent}; plant counted {got}; {n} steps checked")
-    assert 1 <= got["cmd_clamped"] <= sent["pos5"] + sent["neg5"]
+    print(f"\ncommands sent {sent}; plant counted {got}; {checked} applied steps checked "
+          f"({lost} whose state the recorder lost)")
+    assert 2 <= got["cmd_clamped"] <= sent["pos5"] + sent["neg5"]
     assert 1 <= got["cmd_nan"] <= sent["nan"] + sent["inf"] + sent["ninf"]
     assert 1 <= got["cmd_frame"] <= sent["frame"]
     assert 1 <= got["cmd_late"] <= sent["backwards"]
@@ -642,12 +818,12 @@ def test_corrupted_commands_are_clamped_or_dropped_and_counted(graph_run):
 
 def test_actuator_never_sees_a_command_outside_its_range(graph_run):
     g, ph, bag = graph_run
-    for seg in bag.segments():
-        stamp, x = bag.stamp[seg], bag.x[seg]
-        assert np.abs(x[:, 6]).max() < KA
-        ap = applied_commands(stamp, x[:, 6], MODEL)
-        assert np.abs(ap.u).max() <= 1.0 + TOL
-    print(f"\nmax |Fa| over the whole run {np.abs(bag.x[:, 6]).max():.0f} N (ka = {KA:g} N)")
+    for seg in range(len(bag.segments())):
+        rec = bag.record(seg)
+        assert np.abs(rec.x[:, 6]).max() < KA
+        assert np.all(np.abs(rec.u) <= 1.0)
+    print(f"\nmax |Fa| over the whole run {np.abs(bag.x[:, 6]).max():.0f} N (ka = {KA:g} N); "
+          f"max |u| applied {np.abs(bag.ap_u).max():.3f}")
 
 
 def test_nodes_survive_the_injection_and_stop_cleanly(graph_run):
@@ -678,18 +854,23 @@ def launcher_run(tmp_path_factory):
                                 start_new_session=True, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
     nice = ["nice", "-n", str(Graph.NICE)] if os.geteuid() == 0 else []
+    # lockstep (simulated time): the plant steps once the controller has answered, so the
+    # drive is the offline engine's whatever the machine's load, and reaches the end stops
+    # as that one does (in real time a loaded host leaves the plant passive for stretches)
     launcher = subprocess.Popen([*nice, *SEATSTACK, "run", "--quiet", "--no-offline", "--bag",
                                  str(run_dir), "--road", "D", "--speed", "80", "--controller",
-                                 "skyhook", "--params", str(pf), "--duration", "120"],
+                                 "skyhook", "--params", str(pf), "--duration", "120",
+                                 "--lockstep", "--no-rt"],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 env=dict(os.environ), start_new_session=True)
     out = {"run_dir": run_dir}
-    meter = StealMeter()
     try:
         diag = DiagLog(listen_dir / "diag.jsonl")
-        # SIGINT while the 120 s drive is surely still running (start-up included), even
-        # when the seat never reached its end stops
-        deadline = time.monotonic() + 100
+        # SIGINT once the seat has been near its end stops (in the offline engine, whose
+        # drive lockstep reproduces, 100 such states by 7.1 s of the 120 s drive), or, if it
+        # never gets there, while the drive is surely still running (lockstep on a loaded
+        # machine runs far slower than real time)
+        deadline = time.monotonic() + 300
         while time.monotonic() < deadline and launcher.poll() is None:
             # drive until the seat has been near its end stops for a while (>= 0.1 s)
             s = diag.last("stroke")
@@ -697,7 +878,7 @@ def launcher_run(tmp_path_factory):
                 break
             time.sleep(0.2)
         out["children"] = _children(run_dir)
-        out["steal"] = meter.fraction()
+        out["beyond"] = int(s["values"]["beyond"]) if s else 0
         out["t_sigint"] = time.monotonic()
         launcher.send_signal(signal.SIGINT)
         gone = {}
@@ -750,7 +931,10 @@ def test_sigint_to_the_launcher_stops_every_process_and_closes_the_bags(launcher
     slowest = max(r["gone"].values())
     print(f"\nSIGINT: every node stopped within {slowest:.2f} s, the launcher within "
           f"{r['launcher_gone_s']:.2f} s")
-    assert slowest <= 2.0, r["gone"]
+    # the launcher SIGINTs every node, waits 5 s and SIGKILLs what is left (seatstack run):
+    # how fast a node stops is a figure; that none is left behind is the design. Whether
+    # each stopped on its own shows in its bag (below: closed, not recovered)
+    assert len(r["gone"]) == len(r["children"]), r["gone"]
     # complete bags: metadata.yaml written at close, readable without recovery by our
     # reader and by rosbags
     from rosbags.highlevel import AnyReader
@@ -766,28 +950,33 @@ def test_sigint_to_the_launcher_stops_every_process_and_closes_the_bags(launcher
 
 
 def test_stroke_guard_caps_an_aggressive_gain_near_the_end_stops(launcher_run):
+    """What reached the actuator (the plant's record) near the end stops: never beyond the
+    taper cap of the state it answered, and the guard really limited the sky-hook there."""
     from seatstack.analysis.extract import load_run
     run = load_run(launcher_run["run_dir"])
+    # the listener saw the seat beyond 0.041 m on >= 100 states before the SIGINT; in
+    # lockstep the plant applied an answer to every one of them before stepping on
+    assert launcher_run["beyond"] >= 100, launcher_run["beyond"]
     limit, taper = 0.05, 0.8
     s_on, span = taper * limit, (1 - taper) * limit
-    idx = np.searchsorted(run.state_stamp_ns, run.cmd_stamp_ns)
-    ok = (idx < run.state_stamp_ns.size)
-    ok[ok] &= run.state_stamp_ns[idx[ok]] == run.cmd_stamp_ns[ok]
-    xs, u = run.x[idx[ok]], run.u[ok]
+    applying = np.isin(run.applied_why, APPLYING)
+    t0 = int(run.state_stamp_ns[0])
+    ks = (run.state_stamp_ns - t0) // DT
+    j = (run.applied_stamp_ns[applying] - t0) // DT - run.applied_age[applying]
+    row = np.searchsorted(ks, j)
+    ok = row < ks.size
+    ok[ok] &= ks[row[ok]] == j[ok]
+    xs, u = run.x[row[ok]], run.applied_u[applying][ok]
     stroke = xs[:, 0] - xs[:, 2]
     cap = np.clip((limit - np.abs(stroke)) / span, 0.0, None)
     up, down = stroke > s_on, stroke < -s_on
-    # the drive reaches the end stops only while the controller really drives the seat:
-    # with the host taking the CPU, the plant is passive for long stretches
     near = int(up.sum() + down.sum())
-    if near < 20:
-        comfort_claim(False, f"the drive came near the end stops {near} times (need 20)",
-                      launcher_run["steal"])
+    assert near >= 100, f"the plant applied {near} commands near the end stops"
     assert np.all(u[up] <= cap[up] + TOL), "pushed toward the upper stop beyond the cap"
     assert np.all(u[down] >= -cap[down] - TOL), "pushed toward the lower stop beyond the cap"
     # the guard was active: the raw sky-hook command would have exceeded the cap there
     raw = np.clip(-(SKYHOOK_C / KA) * xs[:, 1], -1.0, 1.0)
     limited = int((raw[up] > cap[up] + 1e-6).sum() + (raw[down] < -cap[down] - 1e-6).sum())
-    print(f"\nstroke guard: {int(up.sum() + down.sum())} commands beyond 0.8 x stroke limit, "
+    print(f"\nstroke guard: {near} applied commands beyond 0.8 x stroke limit, "
           f"{limited} of them limited; max |z1 - z2| {np.abs(stroke).max() * 1e3:.1f} mm")
     assert limited >= 5

@@ -1,18 +1,25 @@
-"""What the plant actually applied, read back from a recorded bag (no rclpy here).
+"""What the plant applied, read back from a recorded bag (no rclpy here).
 
-The actuator force is a first-order lag of the command, and its row of the exact ZOH model
-is decoupled from the other states: ``Fa[k+1] = a Fa[k] + b u[k]`` with ``a = exp(-dt/Ta)``
-and ``b = (1 - a) ka``. So the command the plant *applied* over each step can be recovered
-exactly from two consecutive recorded states, whatever the controller sent and whatever the
-plant dropped: ``u[k] = (Fa[k+1] - a Fa[k]) / b``. With ``u = 0`` (fail-passive) the force
-decays exactly, ``Fa[k+1] = a Fa[k]``.
+The plant publishes its own record of every step on ``/seat/applied`` (docs/interfaces.md):
+for step k -> k+1, stamped with state k, the command u applied, why (fresh, held, passive,
+refused, conflict) and the age of that command in steps (k minus the state it answered).
+That record is the authority on what the plant did: the recorder's copy of the commands can
+lack the last commands of a SIGKILLed controller (a fact of DDS), the plant's record cannot.
 
-On an overrun the plant integrates several steps between two published states (the stamps
-then jump by ``n`` steps); such an interval is either pure decay (``u = 0`` throughout) or
-is summarised by the one constant command that explains it.
+* :func:`rule_violations` checks the plant's command rule on every recorded step: a fresh
+  command has age 0, a held or refused one an age below the command timeout, passive steps
+  (and conflict steps) apply u = 0, and a step is passive exactly when its command is at
+  least the timeout old.
+* :func:`passive_trips` finds every switch to fail-passive in the record: the first passive
+  step after the plant applied a command, the command it had held (the state it answered),
+  the reaction in steps (that command's age at the switch: the command timeout by the
+  rule), and how long the plant stayed passive.
 
-:func:`watchdog_trips` finds every switch to fail-passive: the first step of pure decay
-after the plant was driving the seat, and the last command recorded before it.
+An independent check of the physics: the actuator force is a first-order lag of the command,
+and its row of the exact ZOH model is decoupled from the other states, ``Fa[k+1] = a Fa[k] +
+b u[k]`` with ``a = exp(-dt/Ta)`` and ``b = (1 - a) ka``. So the command applied over each
+step also follows from two consecutive recorded states, ``u[k] = (Fa[k+1] - a Fa[k]) / b``
+(:func:`applied_commands`), and it must agree with the record (to ~1e-14).
 """
 from __future__ import annotations
 
@@ -21,11 +28,17 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["ActuatorModel", "Applied", "Trip", "applied_commands", "watchdog_trips",
-           "plant_segments", "bag_integrity", "ZERO_TOL"]
+__all__ = ["ActuatorModel", "Applied", "Trip", "applied_commands", "passive_trips",
+           "rule_violations", "plant_segments", "bag_integrity", "ZERO_TOL"]
 
 #: |u| below this is "no command" (the reconstruction is exact to ~1e-14).
 ZERO_TOL = 1e-9
+
+# the reason codes of /seat/applied (seat_sim.interfaces.APPLIED_*; not imported, so this
+# module needs no plant package)
+_FRESH, _HELD, _PASSIVE, _REFUSED, _CONFLICT = 0, 1, 2, 3, 4
+#: reasons of a step that applied a command (the fresh one, or the one held)
+_APPLYING = (_FRESH, _HELD, _REFUSED)
 
 
 @dataclass(frozen=True)
@@ -54,10 +67,10 @@ class Applied:
     """Per interval between two consecutive published plant states of one plant run.
 
     k0, n : (m,) first step index of the interval and its number of steps (1 normally,
-    more on an overrun); u : (m,) the command applied (exact when n == 1; for n > 1 the one
-    constant command that explains the interval, which is the held command when the plant
-    held one throughout); zero : (m,) u = 0 throughout (pure decay); fa0, fa1 : (m,) the
-    force at the start and end of the interval [N].
+    more when the recorder lost states); u : (m,) the command applied (exact when n == 1;
+    for n > 1 the one constant command that explains the interval); zero : (m,) u = 0
+    throughout (pure decay); fa0, fa1 : (m,) the force at the start and end of the
+    interval [N].
     """
 
     k0: np.ndarray
@@ -70,23 +83,32 @@ class Applied:
 
 @dataclass(frozen=True)
 class Trip:
-    """One switch of the plant to fail-passive (u = 0).
+    """One switch of the plant to fail-passive (u = 0), from its record (/seat/applied).
 
-    k_onset : first step with u = 0; stamp_ns : its stamp; k_cmd : the last command
-    recorded before it (its stamp's step); k_applied : the command the plant was applying
-    (fresh or held) just before, found by its value among the commands of the 10 states
-    before the onset (-1 if it is not in the bag); steps : k_onset - k_applied, the watchdog's
-    reaction in plant steps (k_onset - k_cmd when k_applied is unknown); reaction_ms : the
-    same in ms of plant time; passive_steps : how long u = 0 lasted.
+    k_onset : the first passive step of the stretch in the record; stamp_ns : its stamp;
+    k_cmd : the state answered by the command the plant had been holding (a later command
+    that arrives already older than the timeout is accepted and never applied: the stretch
+    goes on with it); steps : that command's age at
+    k_onset, the watchdog's reaction in plant steps; exact : the step before k_onset is in
+    the record (so k_onset is the switch itself and ``steps`` is exact; otherwise the switch
+    lies in a stretch the recorder lost and ``steps`` bounds it from above, ``steps_min``
+    from below); reaction_ms : steps in ms of plant time; u_held : the command applied on
+    the last recorded step before the switch; passive_steps : steps from k_onset to the last
+    passive step of the stretch (holes bridged where the command is the same on both sides:
+    no other was accepted in between); resumed : the stretch ended with a step that applied
+    a command (False: it lasted to the end of the record, or another u = 0 reason followed).
     """
 
-    k_cmd: int
     k_onset: int
-    steps: int
-    reaction_ms: float
     stamp_ns: int
-    k_applied: int = -1
-    passive_steps: int = 0
+    k_cmd: int
+    steps: int
+    steps_min: int
+    exact: bool
+    reaction_ms: float
+    u_held: float
+    passive_steps: int
+    resumed: bool
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -110,7 +132,8 @@ def plant_segments(stamp_ns: np.ndarray, dt_ns: int = 1_000_000) -> list[np.ndar
 
 
 def applied_commands(stamp_ns: np.ndarray, fa: np.ndarray, model: ActuatorModel) -> Applied:
-    """The command applied over each interval of one plant run (stamps sorted, one grid)."""
+    """The command applied over each interval of one plant run (stamps sorted, one grid),
+    recovered from the recorded actuator force."""
     stamp_ns = np.asarray(stamp_ns, dtype=np.int64)
     fa = np.asarray(fa, dtype=float)
     k = (stamp_ns - stamp_ns[0]) // model.dt_ns
@@ -118,84 +141,72 @@ def applied_commands(stamp_ns: np.ndarray, fa: np.ndarray, model: ActuatorModel)
     f0, f1 = fa[:-1], fa[1:]
     an = model.a ** n
     gain = model.b * (1.0 - an) / (1.0 - model.a)   # b * sum_{i<n} a^i
-    u = (f1 - an * f0) / gain                        # exact for n == 1, the hold otherwise
+    u = (f1 - an * f0) / gain                        # exact for n == 1
     scale = np.maximum(1.0, np.abs(f0))
     zero = np.abs(f1 - an * f0) <= ZERO_TOL * model.b + 1e-12 * scale
     u = np.where(zero, 0.0, u)
     return Applied(k[:-1], n, u, zero, f0, f1)
 
 
-def _refine_onset(ap: Applied, i: int, held: list[float], model: ActuatorModel) -> int:
-    """Onset of u = 0 inside a mixed overrun interval ``i``: the m held steps that explain
-    its end force, trying the recent commands as the held value; else the interval's end."""
-    n = int(ap.n[i])
-    f0, f1 = ap.fa0[i], ap.fa1[i]
-    a, b = model.a, model.b
-    for uh in held:
-        for m in range(1, n):
-            # m steps of uh, then n - m steps of u = 0
-            pred = a ** n * f0 + b * uh * (1.0 - a ** m) / (1.0 - a) * a ** (n - m)
-            if abs(pred - f1) <= 1e-9 * max(1.0, abs(f1)):
-                return int(ap.k0[i]) + m
-    return int(ap.k0[i]) + n
+def rule_violations(why: np.ndarray, age: np.ndarray, u: np.ndarray,
+                    timeout_steps: int) -> np.ndarray:
+    """Indices of records that break the simulator's command rule (seat_sim.nodes.sim_node):
+
+    fresh: age 0; held or refused: 1 <= age < timeout; passive: u = 0 and age >= timeout
+    (or -1: no command yet); conflict: u = 0. Any other reason is a violation too.
+    """
+    why = np.asarray(why, dtype=np.int64)
+    age = np.asarray(age, dtype=np.int64)
+    u = np.asarray(u, dtype=float)
+    ok = ((why == _FRESH) & (age == 0)) \
+        | (np.isin(why, (_HELD, _REFUSED)) & (age >= 1) & (age < timeout_steps)) \
+        | ((why == _PASSIVE) & (u == 0.0) & ((age >= timeout_steps) | (age == -1))) \
+        | ((why == _CONFLICT) & (u == 0.0))
+    return np.flatnonzero(~ok)
 
 
-def watchdog_trips(stamp_ns: np.ndarray, fa: np.ndarray, cmd_stamp_ns: np.ndarray,
-                   cmd_u: np.ndarray, model: ActuatorModel) -> list[Trip]:
-    """Every switch to u = 0 in one plant run, with the last command recorded before it.
+def passive_trips(stamp_ns: np.ndarray, why: np.ndarray, age: np.ndarray, u: np.ndarray,
+                  dt_ns: int = 1_000_000, t0_ns: int | None = None) -> list[Trip]:
+    """Every switch to fail-passive in one plant run's record (stamps on one grid).
 
-    A trip is the first interval of pure decay after one where the plant applied a command
-    (u != 0). Runs of u = 0 at the start (no controller yet) are not trips.
+    A trip is a stretch of passive steps entered from a step that applied a command (fresh,
+    held or refused). The passive start of a
+    drive (no command yet, age -1) and u = 0 from a conflict are not trips. ``k`` counts
+    steps from ``t0_ns`` (default: the first record's stamp).
     """
     stamp_ns = np.asarray(stamp_ns, dtype=np.int64)
+    order = np.argsort(stamp_ns, kind="stable")
+    stamp_ns = stamp_ns[order]
+    why = np.asarray(why, dtype=np.int64)[order]
+    age = np.asarray(age, dtype=np.int64)[order]
+    u = np.asarray(u, dtype=float)[order]
     if stamp_ns.size < 2:
         return []
-    ap = applied_commands(stamp_ns, fa, model)
-    t0 = int(stamp_ns[0])
-    cs = np.asarray(cmd_stamp_ns, dtype=np.int64)
-    cu = np.asarray(cmd_u, dtype=float)
-    rel = cs - t0
-    on = (rel >= 0) & (rel % model.dt_ns == 0)
-    ck = rel[on] // model.dt_ns
-    cu = cu[on]
-    order = np.argsort(ck, kind="stable")
-    ck, cu = ck[order], cu[order]
+    t0 = int(stamp_ns[0]) if t0_ns is None else int(t0_ns)
+    k = (stamp_ns - t0) // dt_ns
+    j = k - age                                   # the state the held command answered
+    passive = (why == _PASSIVE) & (age >= 0)
     trips: list[Trip] = []
-    driving = False
-    for i in range(ap.k0.size):
-        if not ap.zero[i]:
-            driving = True
+    i, n = 1, k.size
+    while i < n:
+        if not (passive[i] and why[i - 1] in _APPLYING):
+            i += 1
             continue
-        if not driving:
-            continue
-        driving = False
-        onset = int(ap.k0[i])
-        if i > 0 and ap.n[i - 1] > 1:
-            # the switch may lie inside the previous (overrun) interval
-            j = np.searchsorted(ck, ap.k0[i - 1] + ap.n[i - 1], side="right")
-            held = [float(x) for x in cu[max(0, j - 5):j][::-1] if np.isfinite(x)]
-            onset = _refine_onset(ap, i - 1, held, model)
-        j = int(np.searchsorted(ck, onset, side="right")) - 1
-        if j < 0:
-            continue
-        k_cmd = int(ck[j])
-        # the command being applied before the switch: the held value of the step before
-        k_applied = -1
-        if i > 0:
-            held = ap.u[i - 1]
-            lo = int(np.searchsorted(ck, onset - 10, side="left"))
-            for c in range(j, lo - 1, -1):
-                if abs(cu[c] - held) <= ZERO_TOL or (cu[c] > 1 and held == 1.0) or \
-                        (cu[c] < -1 and held == -1.0):
-                    k_applied = int(ck[c])
-                    break
+        # the stretch goes on over passive steps: the next one in the record, or across a
+        # hole the recorder left if the command is still the same (no other was accepted,
+        # so none was applied in between). A command that arrives too late (already older
+        # than the timeout) is accepted but never applied: the stretch goes on with it.
         z = i
-        while z < ap.zero.size and ap.zero[z]:
+        while z + 1 < n and passive[z + 1] and (k[z + 1] == k[z] + 1 or j[z + 1] == j[z]):
             z += 1
-        passive = int(ap.k0[z - 1] + ap.n[z - 1] - onset)
-        steps = onset - (k_applied if k_applied >= 0 else k_cmd)
-        trips.append(Trip(k_cmd, onset, steps, steps * model.dt_ns * 1e-6,
-                          t0 + onset * model.dt_ns, k_applied, passive))
+        onset, cmd = int(k[i]), int(j[i])
+        steps = int(age[i])
+        steps_min = int(k[i - 1] + 1 - cmd)
+        resumed = z + 1 < n and why[z + 1] in _APPLYING
+        trips.append(Trip(onset, int(stamp_ns[i]), cmd, steps, steps_min,
+                          bool(k[i - 1] == onset - 1), steps * dt_ns / 1e6, float(u[i - 1]),
+                          int(k[z] - onset + 1), bool(resumed)))
+        i = z + 1
     return trips
 
 
