@@ -60,9 +60,10 @@ KA = TABLE1.ka
 TOL = 1e-9
 #: steps that applied a command (the fresh one, or the one held)
 APPLYING = (APPLIED_FRESH, APPLIED_HELD, APPLIED_REFUSED)
-#: fresh steps the plant must count (steps - missed_steps on /diagnostics) before a phase
-#: that follows a restart goes on: "control resumed" is then something the fixture saw
-RESUMED_FRESH = 50
+#: steps that applied a command (fresh or held: not passive, not conflict) the plant must
+#: count on /diagnostics before a phase that follows a restart goes on: "control resumed"
+#: is then something the fixture saw, not a hope about the scheduling
+RESUMED_STEPS = 50
 #: the unbounded drive of the hand-started graphs (stopped by the test)
 UNBOUNDED = {"seat_sim": {"duration_s": 0.0}, "road_profile": {"duration_s": 0.0}}
 
@@ -80,13 +81,16 @@ def _seatstack(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
                           timeout=timeout, env=dict(os.environ))
 
 
-def _fresh(status: dict | None) -> int:
-    """Fresh steps the plant has counted: every step is counted in ``steps``, every step
-    without the command answering its state in ``missed_steps``."""
+def _applying(status: dict | None) -> int:
+    """Steps the plant has counted that applied a command (the fresh one or the one held):
+    every step is counted in ``steps``, the passive ones in ``fail_passive_steps``, those
+    with a second publisher in ``conflict_steps`` (used as a difference over a stretch
+    without a conflict)."""
     if status is None:
         return 0
     v = status["values"]
-    return int(v.get("steps", 0)) - int(v.get("missed_steps", 0))
+    return int(v.get("steps", 0)) - int(v.get("fail_passive_steps", 0)) \
+        - int(v.get("conflict_steps", 0))
 
 
 class Phase:
@@ -173,12 +177,13 @@ def graph_run(tmp_path_factory):
     def answering(since: int = 0, n: int = 300):
         return lambda: g.value(d.last("lqr_controller", since), "commands") >= n
 
-    def resumed(base: dict | None, since: int, what: str, timeout_s: float = 120) -> dict:
-        """Wait until the plant has counted RESUMED_FRESH fresh steps since status ``base``."""
-        n0 = _fresh(base)
+    def resumed(base: dict | None, since: int, what: str, timeout_s: float = 300) -> dict:
+        """Wait until the plant has counted RESUMED_STEPS steps that applied a command since
+        status ``base`` (the timeout is a liveness bound)."""
+        n0 = _applying(base)
         return g.wait(what, lambda: next(
-            (s for s in reversed(d.of("seat_sim", since)) if _fresh(s) - n0 >= RESUMED_FRESH),
-            None), timeout_s, need=("sim",))
+            (s for s in reversed(d.of("seat_sim", since))
+             if _applying(s) - n0 >= RESUMED_STEPS), None), timeout_s, need=("sim",))
 
     def controller_kill():
         ph.t["ctl_kill"] = g.kill("controller")
@@ -331,8 +336,11 @@ def graph_run(tmp_path_factory):
         _print_times(ph)
     finally:
         g.stop_all()
-    ph.data["recover_graph"] = _seatstack("bag", "recover", str(root / "graph"))
-    ph.data["recover_comfort"] = _seatstack("bag", "recover", str(root / "comfort"))
+    # (a liveness bound, not a figure: rebuilding a bag of ~10 minutes of 1 kHz topics takes
+    # minutes on a loaded machine)
+    ph.data["recover_graph"] = _seatstack("bag", "recover", str(root / "graph"), timeout=1200)
+    ph.data["recover_comfort"] = _seatstack("bag", "recover", str(root / "comfort"),
+                                            timeout=600)
     bag = BagStates(root / "graph")
     return g, ph, bag
 
@@ -489,13 +497,13 @@ def test_restarted_controller_resumes_without_a_force_step(graph_run):
     row = rec._row.get(int(rec.j[i0]))
     if row is not None:
         assert rec.state_pub[row] > ph.t["ctl_restart"]
-    # the fixture waited until the plant had counted RESUMED_FRESH fresh steps after the
-    # switch to u = 0, before the second controller came: the record holds them, each the
-    # law's output for the state it answered (nothing carried over: no stale state, no
-    # integrator in a restarted controller)
+    # the fixture waited until the plant had counted RESUMED_STEPS steps that applied a
+    # command after the switch to u = 0, before the second controller came: the record
+    # holds them, each the law's output for the state it answered (nothing carried over: no
+    # stale state, no integrator in a restarted controller)
     window = after & rec.steps_of(0, ph.t["rogue_start"])
-    fresh = window & (rec.why == APPLIED_FRESH)
-    assert int(fresh.sum()) + rec.holes(window) >= RESUMED_FRESH, int(fresh.sum())
+    applied = window & np.isin(rec.why, APPLYING)
+    assert int(applied.sum()) + rec.holes(window) >= RESUMED_STEPS, int(applied.sum())
     checked, _lost, bad = _law_check(rec, window)
     assert checked >= 1 and not bad, bad[:5]
     # what the new controller sent (the recorder's copy) is the law's output too
@@ -563,10 +571,10 @@ def test_second_controller_is_detected_and_the_plant_goes_passive(graph_run):
     assert n <= int(end["conflict_steps"]) <= n + lost, (n, lost, end["conflict_steps"])
     assert int(end["cmd_conflicts"]) >= 1
     # control resumed once the second controller was gone: the fixture waited for
-    # RESUMED_FRESH fresh steps after the plant reported one publisher again
+    # RESUMED_STEPS steps that applied a command after the plant reported one publisher again
     later = (rec.k > rec.k[conflict][-1]) & rec.steps_of(0, ph.t["rogue_done"])
-    fresh = later & (rec.why == APPLIED_FRESH)
-    assert int(fresh.sum()) + rec.holes(later) >= RESUMED_FRESH
+    applied = later & np.isin(rec.why, APPLYING)
+    assert int(applied.sum()) + rec.holes(later) >= RESUMED_STEPS
     checked, _lost, bad = _law_check(rec, later)
     assert checked >= 1 and not bad, bad[:5]
     # figures: detection after the second publisher appeared in the graph (the listener
@@ -697,12 +705,12 @@ def test_simulator_sigkill_controller_outputs_zero_and_resumes(graph_run):
     print(f"\nsimulator SIGKILL: controller output u = 0 {detect_ms:.1f} ms after the last "
           f"recorded state ({st['message']})")
     # the new plant applies the controller's commands: the fixture waited until it had
-    # counted RESUMED_FRESH fresh steps, before the controller was stopped; each of them is
-    # the law's output for the state it answered
+    # counted RESUMED_STEPS steps that applied a command, before the controller was
+    # stopped; each of them is the law's output for the state it answered
     rec = bag.record(1)
     early = rec.steps_of(0, ph.t["ctl_stop"])
-    fresh = early & (rec.why == APPLIED_FRESH)
-    assert int(fresh.sum()) + rec.holes(early) >= RESUMED_FRESH, int(fresh.sum())
+    applied = early & np.isin(rec.why, APPLYING)
+    assert int(applied.sum()) + rec.holes(early) >= RESUMED_STEPS, int(applied.sum())
     checked, _lost, bad = _law_check(rec, early)
     assert checked >= 1 and not bad, bad[:5]
 

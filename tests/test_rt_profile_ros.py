@@ -48,7 +48,7 @@ def test_profile_values_and_params_file_precedence(tmp_path):
     assert sim["rt_priority"] == 80 and sim["rt_middleware_priority"] == 70
     assert sim["rt_executor_priority"] == 60 and sim["lock_memory"] is True
     assert sim["cpu_affinity"] == (os.cpu_count() or 1) - 1
-    assert build_params(RunOptions())["seat_sim"]["ros__parameters"].get("rt_priority", 0) == 0
+    assert build_params(RunOptions(rt=False))["seat_sim"]["ros__parameters"].get("rt_priority", 0) == 0
     drv = build_params(RunOptions(rt=True, plant="driver"))
     assert drv["seat_driver"]["ros__parameters"]["rt_priority"] == 80
     pf = tmp_path / "p.yaml"

@@ -13,7 +13,7 @@ CPU (the node shares a 2-core machine with the 1 kHz loop): one timer (``_DRAIN_
 most 100 ms) takes every pending IMU sample as raw CDR bytes (no Python message objects),
 decodes the stamps and ``linear_acceleration.z`` of the whole batch with numpy at the byte
 offsets of its layout (:mod:`seatstack.analysis.cdr`, the analysis' decoder), runs the input
-checks on the batch as array operations, and weights it in one
+checks on the batch as array operations (:func:`check_imu_batch`), and weights it in one
 :meth:`~seat_control.comfort.StreamingComfort.push_block`; the same tick publishes the
 metrics when due (``publish_rate_hz``) and the diagnostics once a second.
 """
@@ -36,7 +36,7 @@ from seat_sim.nodes.polling import PolledSubscription
 from seat_sim.params import GRAVITY_M_S2
 from seat_sim.paramspec import RT_PARAMS, ParamSpec
 
-__all__ = ["ComfortMonitorNode", "MONITOR_PARAMS", "main"]
+__all__ = ["ComfortMonitorNode", "MONITOR_PARAMS", "ImuBatchDecoder", "check_imu_batch", "main"]
 
 MONITOR_PARAMS = (
     ParamSpec("fs_hz", 1000.0, "sample rate of the accelerometer topic", "Hz", lo=50.0,
@@ -256,7 +256,7 @@ class ComfortMonitorNode(Node):
                              dropped_backwards=0, dropped_future=0, dropped_malformed=0,
                              gaps=0)
         # one timer for input, metrics and diagnostics: each timer is an executor wake-up,
-        # whose Python overhead is a large part of this node's CPU
+        # whose Python overhead (0.5-1 ms here) is a large part of this node's CPU
         period_s = min(_DRAIN_S, 1.0 / cfg["publish_rate_hz"])
         self._metrics_every = max(1, int(round(1.0 / cfg["publish_rate_hz"] / period_s)))
         self._diag_every = max(1, int(round(_DIAG_PERIOD_S / period_s)))
