@@ -3,8 +3,9 @@ real seat measures (seat and floor accelerometers, stroke), in the running graph
 
 The simulator drive runs in lockstep (simulated time): every step waits for its answer, so
 the graph's filter must compute exactly what the same filter computes offline, whatever the
-machine's load. The real-seat drive (driver + emulator, which has no lockstep) keeps its
-timing-dependent comfort figure under conftest's comfort_claim."""
+machine's load. So does the real-seat drive (driver + emulator, both in lockstep): there the
+sensors reach the filter through the protocol's float32 fields, so the agreement is to that
+rounding."""
 from __future__ import annotations
 
 import subprocess
@@ -13,7 +14,6 @@ import time
 
 import numpy as np
 import pytest
-from conftest import StealMeter, comfort_claim
 
 from seat_control.comfort import evaluate
 from seatstack.analysis.extract import load_run
@@ -51,7 +51,6 @@ def _offline_kalman() -> float:
 def kalman_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("kalman")
     run = tmp / "run"
-    meter = StealMeter()
     p = subprocess.run([sys.executable, "-m", "seatstack.cli", "run", "--quiet",
                         "--estimator", "kalman", "--lockstep",
                         "--bag", str(run), "--road", SCENARIO["road"], "--speed",
@@ -59,11 +58,11 @@ def kalman_run(tmp_path_factory):
                         "--duration", str(SCENARIO["duration_s"])],
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stdout[-1500:] + p.stderr[-1500:]
-    return run, load_run(run), meter.fraction(), p.stdout
+    return run, load_run(run), p.stdout
 
 
 def test_kalman_estimator_runs_on_the_measurable_signals(kalman_run):
-    run, d, _steal, out = kalman_run
+    run, d, out = kalman_run
     assert "controller lqr on a kalman estimate" in out
     assert "/bus/floor_imu" in d.topics
     assert np.all(np.abs(d.u) <= 1.0)
@@ -81,7 +80,7 @@ def test_kalman_in_the_graph_controls_as_the_offline_filter(kalman_run):
     real time the figure depends on the scheduling (missed deadlines: the filter predicts
     with the command it sent, which a late answer did not apply): +2.6 % on a quiet host,
     +10.8 % with 11 % hypervisor steal, a benchmark figure, not asserted here."""
-    _run, d, _steal, out = kalman_run
+    _run, d, out = kalman_run
     ref = _offline_kalman_drive()
     n = len(ref.accel)
     # every step applied the fresh answer (lockstep), and it is the offline filter's
@@ -101,8 +100,8 @@ def test_kalman_in_the_graph_controls_as_the_offline_filter(kalman_run):
         _offline("lqr")
     a, missing = uniform_accel(d)
     aw = evaluate(a[:n], 1000.0).aw_rms
-    if missing == 0:                      # the whole record: the same a_w to round-off
-        assert aw == pytest.approx(off, rel=1e-9)
+    assert missing == 0                   # lockstep: the recorder kept up, by design
+    assert aw == pytest.approx(off, rel=1e-9)
     assert off < 0.8 * passive            # the reference itself is a controlled seat
     # the run's own summary puts the offline filter beside the graph (not full-state LQR)
     import re
@@ -122,11 +121,10 @@ def real_seat_run(tmp_path_factory):
     from test_driver_ros import _log, _params, _start_graph, _wait_for
     tmp = tmp_path_factory.mktemp("real_seat")
     procs = ProcessGroup()
-    meter = StealMeter()
     try:
-        # loop threads at SCHED_FIFO 50, as in the swap test (tests/test_swap_ros.py)
+        # lockstep: the device steps once the answer to its sample arrived
         emu = procs.python("-m", "seat_sim.hardware.emulator", "--port", "0", "--no-state",
-                           "--rt-priority", "50",
+                           "--lockstep",
                            "--road-class", SCENARIO["road"], "--seed", str(SCENARIO["seed"]),
                            "--speed", str(SCENARIO["speed_kmh"]),
                            "--duration-s", str(SCENARIO["duration_s"]),
@@ -138,15 +136,15 @@ def real_seat_run(tmp_path_factory):
                   "/seat/actuator_cmd:geometry_msgs/msg/Vector3Stamped",
                   "/seat/applied:geometry_msgs/msg/Vector3Stamped",
                   "/diagnostics:diagnostic_msgs/msg/DiagnosticArray"]
-        pf = _params(tmp, {"port": port, "rt_priority": 50},
-                     {"estimator": "kalman", "rt_priority": 50}, topics)
+        pf = _params(tmp, {"port": port, "lockstep": True, "min_subscribers": 2},
+                     {"estimator": "kalman", "lockstep": True}, topics)
         g = _start_graph(procs, tmp, pf)
-        assert g["driver"].wait(timeout=120) == 0, (tmp / "driver.log").read_text()[-2000:]
+        assert g["driver"].wait(timeout=300) == 0, (tmp / "driver.log").read_text()[-2000:]
         assert emu.wait(timeout=30) == 0
         time.sleep(0.5)
         g["recorder"].send_signal(signal.SIGINT)
         assert g["recorder"].wait(timeout=20) == 0
-        yield tmp, load_run(tmp), meter.fraction()
+        yield tmp, load_run(tmp)
     finally:
         procs.stop_all()
 
@@ -157,9 +155,10 @@ def test_a_real_seat_is_controlled_from_its_sensors_alone(real_seat_run):
     from rclpy.serialization import deserialize_message
     from rosbags.highlevel import AnyReader
     from sensor_msgs.msg import JointState
-    tmp, d, steal = real_seat_run
+    tmp, d = real_seat_run
     assert d.topics["/seat/stroke"] == "sensor_msgs/msg/JointState"
     assert np.all(np.isnan(d.x[:, [0, 2, 4]]))          # what a real seat cannot measure
+    from seat_sim.interfaces import APPLIED_FRESH
     with AnyReader([tmp / "graph"]) as ar:
         con = [c for c in ar.connections if c.topic == "/seat/stroke"]
         msgs = [deserialize_message(raw, JointState) for _c, _t, raw in ar.messages(connections=con)]
@@ -181,15 +180,20 @@ def test_a_real_seat_is_controlled_from_its_sensors_alone(real_seat_run):
     assert np.all(np.abs(d.u) <= 1.0)
     # what the device applied (the driver's record of it): the filter drove the seat
     assert np.all(np.abs(d.applied_u) <= 1.0) and np.max(np.abs(d.applied_u)) > 0.05
+    # lockstep: every step applied the fresh answer, and the bag holds the whole drive
+    n = int(SCENARIO["duration_s"] * 1000)
+    assert np.all(d.applied_why == APPLIED_FRESH) and len(d.applied_u) == n
+    ref = _offline_kalman_drive()
     a, missing = uniform_accel(d)
-    aw = evaluate(a, 1000.0).aw_rms
-    off, passive = _offline_kalman(), _offline("passive")
-    # timing-dependent (in real time the answers that come too late are held or dropped, and
-    # the driver path has no lockstep; the figure needs the recorder to have kept up): a
-    # comfort figure, through comfort_claim
-    comfort_claim(missing < 0.02 * len(a) and abs(aw / off - 1) <= 0.15
-                  and aw < 0.85 * passive,
-                  f"a_w RMS of the real-seat path (driver + emulator --no-state, Kalman) "
-                  f"{aw:.4f} m/s^2; offline filter {off:.4f} ({100 * (aw / off - 1):+.1f} %, "
-                  f"limit 15 %), passive {passive:.4f}; {missing} of {len(a)} accelerometer "
-                  "samples not in the bag (limit 2 %)", steal)
+    assert missing == 0
+    # the same filter as offline, its sensors through float32: the same commands and the
+    # same comfort to that rounding (a broken path -- a sensor, unit, sign or the timing --
+    # would be off by far more, and land at or above passive)
+    u_ref = np.asarray(ref.u)[:n]
+    assert np.max(np.abs(d.applied_u - u_ref)) <= 1e-3 * np.max(np.abs(u_ref))
+    aw, off, passive = evaluate(a[:n], 1000.0).aw_rms, evaluate(ref.accel, 1000.0).aw_rms, \
+        _offline("passive")
+    print(f"\na_w RMS of the real-seat path (driver + emulator --no-state --lockstep, "
+          f"Kalman) {aw:.6f} m/s^2; offline filter {off:.6f}; passive {passive:.4f}")
+    assert aw == pytest.approx(off, rel=1e-3)
+    assert off < 0.85 * passive

@@ -1,20 +1,19 @@
 """Swap proof: the same drive with the simulator node and with the actuator driver plus the
 hardware emulator: the same bag topics and types, the same plant on the same road (exact:
 each run's states are the simulator's kernel, on the simulator run's road, under the
-commands that run's plant says it applied), and the same comfort (within 3 %).
+commands that run's plant says it applied), and the same comfort.
 
-The comfort claim is the one timing-dependent figure here, and it stays so: the two runs
-apply different commands (which answers arrive within the timeout, which are held, differs
-with the scheduling), and the driver path has no lockstep mode (the emulator steps on its
-own clock), so it cannot be made deterministic. It is asserted through conftest's
-comfort_claim; the replays show that any difference comes from the commands alone."""
+Both drives run in lockstep (the emulator's ``--lockstep``: the device steps once the answer
+arrived), so the comparison holds by design, whatever the load: both apply the fresh answer
+at every step, and they differ only by the protocol's float32 rounding. In real time the
+two differ by which answers came in time, a benchmark figure (docs/performance.md)."""
 from __future__ import annotations
 
 import subprocess
 import sys
 
+import numpy as np
 import pytest
-from conftest import StealMeter, comfort_claim
 
 from seat_control.comfort import evaluate
 from seatstack.analysis.extract import load_run
@@ -25,36 +24,18 @@ pytestmark = pytest.mark.ros
 SEATSTACK = [sys.executable, "-m", "seatstack.cli"]
 
 
-#: the loop threads of the plant (simulator, or driver + emulator) and of the controller at
-#: SCHED_FIFO 50, as on a bench PC (docs/performance.md, `--rt`): other processes of this
-#: machine cannot preempt them. It does not help against the hypervisor (steal, see
-#: conftest.STEAL_LIMIT). Without the privilege the nodes log that it was not applied.
-RT_PARAMS = """\
-seat_sim:
-  ros__parameters: {rt_priority: 50}
-seat_driver:
-  ros__parameters: {rt_priority: 50}
-lqr_controller:
-  ros__parameters: {rt_priority: 50}
-"""
-
-
 @pytest.fixture(scope="module")
 def both(tmp_path_factory):
     out = {}
-    pf = tmp_path_factory.mktemp("swap_params") / "rt.yaml"
-    pf.write_text(RT_PARAMS)
-    meter = StealMeter()
     for plant in ("sim", "driver"):
         d = tmp_path_factory.mktemp(plant) / "run"
         p = subprocess.run([*SEATSTACK, "run", "--quiet", "--no-offline", "--plant", plant,
-                            "--bag", str(d), "--road", "C", "--speed", "80", "--seed", "2",
-                            "--duration", "8", "--params", str(pf)],
-                           capture_output=True, text=True, timeout=300)
+                            "--lockstep", "--bag", str(d), "--road", "C", "--speed", "80",
+                            "--seed", "2", "--duration", "8"],
+                           capture_output=True, text=True, timeout=600)
         assert p.returncode == 0, f"{plant}: {p.stdout[-1500:]} {p.stderr[-1500:]}"
         out[plant] = load_run(d)
         out[f"{plant}_dir"] = d
-    out["steal"] = meter.fraction()
     return out
 
 
@@ -73,29 +54,33 @@ def test_both_plants_are_the_simulators_kernel_on_the_same_road(both):
     zeta = road_from_bag(both["sim_dir"] / "graph")
     for plant, tol in (("sim", 1e-9), ("driver", 1e-5)):
         run = both[plant]
-        # every stretch of steps whose states and applied command the bag holds (how much of
-        # the drive that is depends on the recorder keeping up: printed, not asserted)
+        # lockstep: the bag holds the whole drive (the plant let the recorder catch up)
         res = resimulate(run, zeta, plant_from_run(both["sim_dir"]))
         print(f"\n{plant}: {res.steps} of {res.steps_total} steps replayed in "
               f"{res.segments} stretches, max relative error {res.max_rel_error:.1e}")
         # the driver reports u as float32: the replay differs by that rounding only
-        assert res.steps > 0 and res.max_rel_error <= tol, (plant, res)
+        assert res.steps == res.steps_total == 8000 and res.segments == 1, (plant, res)
+        assert res.max_rel_error <= tol, (plant, res)
 
 
-def test_same_comfort_within_3_percent(both):
-    aw, lost = {}, {}
+def test_same_commands_and_comfort(both):
+    """Every step of both drives applied the fresh answer; the commands agree to the
+    protocol's float32 rounding, and so does the comfort (a_w RMS to 0.1 %)."""
+    from seat_sim.interfaces import APPLIED_FRESH
+    aw = {}
     for plant in ("sim", "driver"):
         run = both[plant]
+        assert np.all(run.applied_why == APPLIED_FRESH), plant
+        assert np.all(run.applied_age == 0) and len(run.applied_u) == 8000, plant
         a, missing = uniform_accel(run)
-        lost[plant] = missing / max(1, len(a))
+        assert missing == 0, plant
         aw[plant] = evaluate(a, 1000.0).aw_rms
+    u_sim, u_drv = both["sim"].applied_u, both["driver"].applied_u
+    assert np.max(np.abs(u_drv - u_sim)) <= 1e-3 * np.max(np.abs(u_sim))
     diff = aw["driver"] / aw["sim"] - 1
-    # the figure needs both bags nearly complete (the recorder kept up)
-    comfort_claim(abs(diff) <= 0.03 and max(lost.values()) < 0.02,
-                  f"a_w RMS: sim {aw['sim']:.4f}, driver {aw['driver']:.4f} m/s^2 "
-                  f"({100 * diff:+.2f} %, limit 3 %); accelerometer samples not in the bag: "
-                  f"sim {100 * lost['sim']:.1f} %, driver {100 * lost['driver']:.1f} % "
-                  "(limit 2 %)", both["steal"])
+    print(f"\na_w RMS: sim {aw['sim']:.6f}, driver {aw['driver']:.6f} m/s^2 "
+          f"({100 * diff:+.4f} %)")
+    assert abs(diff) <= 1e-3
 
 
 def test_emulator_gets_the_drive_and_the_drivers_priority():
@@ -118,3 +103,11 @@ def test_emulator_gets_the_drive_and_the_drivers_priority():
     args = emulator_args(opt, params)
     rt = params["seat_driver"]["ros__parameters"]["rt_priority"]
     assert rt > 0 and args[args.index("--rt-priority") + 1] == str(rt)
+    # lockstep: the driver and the emulator both (the device waits for each answer)
+    opt = RunOptions(road="C", speed_kmh=80, seed=2, duration_s=8.0, plant="driver",
+                     lockstep=True)
+    params = build_params(opt)
+    assert "--lockstep" in emulator_args(opt, params)
+    assert params["seat_driver"]["ros__parameters"]["lockstep"] is True
+    assert params["lqr_controller"]["ros__parameters"]["lockstep"] is True
+    assert params["comfort_monitor"]["ros__parameters"]["use_sim_time"] is True

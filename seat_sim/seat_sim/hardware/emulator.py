@@ -26,6 +26,13 @@ stays complete (as the simulator publishes an overrun's samples). With ``--durat
 stops at the end of the drive, repeats ``DRIVE_COMPLETE`` in its status until the host
 drops ``HOST_READY`` (at most 2 s), and exits 0.
 
+``--lockstep`` (software in the loop): device time no longer follows the wall clock. Step
+k -> k+1 waits until the command answering sample k has arrived (at most
+``--lockstep-wait-s``, 30 s), so every step applies a fresh command whatever the load, and a host
+in lockstep too (``seatstack run --plant driver --lockstep``) computes exactly what the
+offline engine computes. The watchdog then counts device time: a host silent for longer
+than the wait is stepped past at full speed, u = 0 after ``--watchdog-ms`` of device time.
+
 Fault injection (``--fault KIND:PROB[:START_S[:END_S]]``, repeatable) damages frames the
 emulator sends, between two sample times: drop, corrupt, reorder, garbage.
 
@@ -98,6 +105,8 @@ class EmulatorConfig:
     fault_seed: int = 0
     rt_priority: int = 0
     summary: str = ""                 # write the final counters to this JSON file
+    lockstep: bool = False            # device time advances when the answer arrives
+    lockstep_wait_s: float = 30.0     # lockstep: wait this long for an answer [s]
 
 
 def _log(msg: str) -> None:
@@ -137,6 +146,8 @@ class Emulator:
         ka = self.params.ka
         flim = cfg.force_limit_n if cfg.force_limit_n > 0 else ka
         self.u_limit = min(1.0, flim / ka)
+        if not (math.isfinite(cfg.lockstep_wait_s) and cfg.lockstep_wait_s > 0):
+            raise ValueError(f"--lockstep-wait-s must be > 0 s, got {cfg.lockstep_wait_s!r}")
         self.max_steps = int(round(cfg.duration_s / self.dt_s)) if cfg.duration_s > 0 else 0
         if cfg.road_csv:
             self.road = MeasuredRoad.from_csv(cfg.road_csv)
@@ -172,7 +183,9 @@ class Emulator:
                       passive_steps=0, saturated=0, overruns=0, overrun_steps=0,
                       cmd_rejected=0, cmd_nan=0, cmd_future=0, cmd_late=0, cmd_stale=0,
                       cmd_bad_mode=0, lost_contact_steps=0, measurements_tx=0,
-                      status_tx=0)
+                      status_tx=0, lockstep_timeouts=0)
+        self._t0_ns = 0                  # device time of sample 0 [ns, monotonic]
+        self._silent_since = None        # lockstep: newest answer when a wait timed out
 
     # ------------------------------------------------------------------ link
     def _open_link(self):
@@ -211,9 +224,16 @@ class Emulator:
         return float(self._road[0])
 
     # ------------------------------------------------------------------ frames in
+    def _device_now_ns(self) -> int:
+        """Device time [ns]: the wall clock, or in lockstep the time of the current sample
+        (a command that arrives while the device waits on sample k arrived at k)."""
+        if self.cfg.lockstep:
+            return self._t0_ns + self.k * self.dt_ns
+        return time.monotonic_ns()
+
     def _drain(self, timeout_s: float = 0.0) -> None:
         frames = self.link.recv(timeout_s)
-        now_ns = time.monotonic_ns()
+        now_ns = self._device_now_ns()
         for f in frames:
             ev, _n = self.host_seq.update(f.seq)
             if ev in (SeqEvent.LATE, SeqEvent.DUPLICATE):
@@ -416,20 +436,26 @@ class Emulator:
         self._flags_changed = False
         grace_ns = int(round(self.cfg.command_grace_ms * 1e6))
         t0 = time.monotonic_ns()
+        self._t0_ns = t0
         self._cmd_ns = t0                # the watchdog runs from the first sample
         k = 0
         u = 0.0
         self._send_measurement(0, x, 0.0)
         self._send_status()
         next_status = t0 + int(_STATUS_PERIOD_S * 1e9)
+        lockstep = self.cfg.lockstep
         while self.running:
-            now, n_steps = wait_for_deadline(t0 + (k + 1) * dt_ns, dt_ns)
+            if lockstep:
+                now, n_steps = self._await_answer(k), 1
+            else:
+                now, n_steps = wait_for_deadline(t0 + (k + 1) * dt_ns, dt_ns)
             if n_steps > 1:              # overrun: integrate the missed ticks, skip ahead
                 c["overruns"] += 1
                 c["overrun_steps"] += n_steps - 1
                 self._faults_latched |= int(Fault.OVERRUN)
-            self._drain()
-            if self._cmd[0] != k and grace_ns > 0:
+            if not lockstep:
+                self._drain()
+            if not lockstep and self._cmd[0] != k and grace_ns > 0:
                 # the answer to sample k is usually a fraction of a millisecond away (the
                 # simulator node waits the same way: one timing contract for both plants)
                 end = now + grace_ns
@@ -471,6 +497,26 @@ class Emulator:
                 _log(f"drive complete: {k} steps")
                 self._linger()
                 break
+
+    def _await_answer(self, k: int) -> int:
+        """Lockstep: wait up to ``lockstep_wait_s`` for the command answering sample k and
+        return the wall time [ns]. After a wait that timed out (a dead host) the device steps
+        on without waiting, the watchdog counting device time, until a new command arrives."""
+        self._drain()
+        if self._silent_since is not None:
+            if self._cmd[0] == self._silent_since:
+                return time.monotonic_ns()
+            self._silent_since = None
+        if self._cmd[0] != k:
+            end = time.monotonic_ns() + int(self.cfg.lockstep_wait_s * 1e9)
+            while self._cmd[0] != k and self.running:
+                left = end - time.monotonic_ns()
+                if left <= 0:
+                    self._silent_since = self._cmd[0]
+                    self.c["lockstep_timeouts"] += 1
+                    break
+                self._drain(min(left * 1e-9, 0.1))
+        return time.monotonic_ns()
 
     def _linger(self, limit_s: float = 2.0) -> None:
         """Repeat DRIVE_COMPLETE until the host drops HOST_READY (its acknowledgement) or
@@ -577,6 +623,14 @@ def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
     a("--fault-seed", type=int, default=d.fault_seed)
     a("--rt-priority", type=int, default=d.rt_priority, help="SCHED_FIFO priority, 0 = off")
     a("--summary", default=d.summary, help="write the final counters to this JSON file")
+    a("--lockstep", action="store_true",
+      help="software in the loop: step k -> k+1 only once the command answering sample k "
+           "arrived (device time no longer follows the wall clock; for tests and "
+           "`seatstack run --plant driver --lockstep`)")
+    a("--lockstep-wait-s", type=float, default=d.lockstep_wait_s,
+      help="lockstep: step on without the answer after this long, in s (longer than the "
+           "host's own flow-control waits: the driver lets its readers catch up every 250 "
+           "samples, up to 20 s) [30]")
     ns = p.parse_args(argv)
     values = vars(ns)
     values["plant"] = dict(values["plant"])

@@ -293,6 +293,15 @@ def apply_rt_params(node: Node, cfg: dict, thread_native_id: int | None = None, 
         nice=cfg.get("nice", 0) if process else 0)
 
 
+#: lockstep (simulator, or driver + emulator): every this many steps the plant waits until
+#: its reliable readers have caught up (well below the 2000 samples of history each 1 kHz
+#: publisher keeps, so a starved recorder never loses a sample) ...
+LOCKSTEP_FLUSH_STEPS = 250
+#: ... at most this long [s] (a reader that does not catch up in that time is dead or hung:
+#: the drive goes on, counted in lockstep_flush_timeouts, and that reader loses samples)
+LOCKSTEP_FLUSH_S = 60.0
+
+
 def flush_publishers(publishers, timeout_s: float = 10.0) -> list[str]:
     """Wait until every reliable reader (the recorder, the monitor) has acknowledged all that
     ``publishers`` sent, at most ``timeout_s`` [s] in all; return the topics not acknowledged.
@@ -304,12 +313,17 @@ def flush_publishers(publishers, timeout_s: float = 10.0) -> list[str]:
     from rclpy.duration import Duration
     import time as _time
     deadline = _time.monotonic() + timeout_s
+    now = Duration(nanoseconds=0)
     missing = []
     for pub in publishers:
-        left = max(0.0, deadline - _time.monotonic())
+        # polled, not one blocking call: rclpy holds the GIL inside wait_for_all_acked, and
+        # the process's other threads (the driver's command thread) must run meanwhile
         try:
-            if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
-                missing.append(pub.topic_name)
+            while not pub.wait_for_all_acked(now):
+                if _time.monotonic() >= deadline:
+                    missing.append(pub.topic_name)
+                    break
+                _time.sleep(0.001)
         except Exception:            # destroyed meanwhile, or the context is gone
             missing.append(getattr(pub, "topic_name", "?"))
     return missing

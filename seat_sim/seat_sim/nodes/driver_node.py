@@ -19,6 +19,13 @@ sends each command the moment it arrives. Safety is layered: the node commands p
 (``link_timeout_s``) and when the link is faulty (lost, corrupt or reordered frames over
 ``link_error_limit`` of the last ``link_window_frames``); the device's own watchdog applies
 u = 0 when command frames stop, whatever happens to this node. See docs/hardware.md.
+
+``lockstep`` (with the emulator's ``--lockstep``; ``seatstack run --plant driver
+--lockstep``): the device waits for each answer, so device time runs as fast as the loop
+answers. The node then publishes /clock (the stamp of each sample, for the nodes on
+``use_sim_time``), waits every 250 samples for its reliable readers to catch up (so a slow
+recorder loses nothing), and does not count the device's silence as a lost link while an
+answer from this host is outstanding (the device is waiting on it).
 """
 from __future__ import annotations
 
@@ -29,6 +36,7 @@ import time
 import numpy as np
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 
 from seat_sim.hardware.protocol import (CMD_PASSIVE, Command, CommandMode, Fault, Flag,
@@ -36,13 +44,14 @@ from seat_sim.hardware.protocol import (CMD_PASSIVE, Command, CommandMode, Fault
 from seat_sim.hardware.transport import (DEFAULT_PORT, SerialTransport, TransportError,
                                          UdpTransport)
 from seat_sim.interfaces import (APPLIED_FRESH, APPLIED_HELD, APPLIED_PASSIVE,
-                                 CMD_NOTICE_PASSIVE, COMMAND_TIMEOUT_S, CONTROL_SUB, FRAME_BODY, FRAME_SEAT,
-                                 RECORDED_PUB, STATE_JOINTS, TOPICS)
+                                 CLOCK_QOS, CMD_NOTICE_PASSIVE, COMMAND_TIMEOUT_S, CONTROL_SUB,
+                                 FRAME_BODY, FRAME_SEAT, RECORDED_PUB, STATE_JOINTS, TOPICS)
 from seat_sim.params import TABLE1
 from seat_sim.paramspec import RT_PARAMS, ParamSpec
 
-from .common import (ERROR, OK, WARN, Diagnostics, StartupError, apply_rt_params,
-                     apply_rt_settings, declare_params, qos_profile, run_node)
+from .common import (ERROR, LOCKSTEP_FLUSH_STEPS, OK, WARN, Diagnostics,
+                     StartupError, apply_rt_params, apply_rt_settings, declare_params,
+                     flush_publishers, qos_profile, run_node)
 from .polling import PolledSubscription, SubscriptionWaiter
 
 __all__ = ["DriverNode", "DRIVER_PARAMS", "RAW_TOPICS", "main"]
@@ -94,6 +103,10 @@ DRIVER_PARAMS = (
     ParamSpec("min_subscribers", 1,
               "start only once /seat/state and /seat/imu each have this many subscribers",
               "", lo=0, hi=100),
+    ParamSpec("lockstep", False,
+              "the device steps only once it has the answer (emulator --lockstep): publish "
+              "/clock, let the reliable readers catch up every 250 samples, and do not "
+              "count the device's silence as a lost link while an answer is outstanding"),
     ParamSpec("publish_raw", False,
               "also publish the measured stroke (seat/stroke) when the device sends its plant "
               "state (without it, seat/stroke is published exactly when it does not)"),
@@ -101,6 +114,7 @@ DRIVER_PARAMS = (
 
 _LAT_RING = 1 << 14
 _HEARTBEAT_S = 0.1
+_LOCKSTEP_FLUSH_S = 20.0  # lockstep: longest wait for the readers to catch up [s]
 _RESTART_BACK = 1000     # a sample counter this far back: the device restarted
 _NAN3 = [math.nan, math.nan, math.nan]
 _OK_FRAME, _BAD_FRAME, _LOST_FRAME, _LATE_FRAME = 0, 1, 2, 3
@@ -152,6 +166,10 @@ class DriverNode(Node):
         if cfg["publish_raw"]:
             self.pub_stroke = self.create_publisher(JointState, TOPICS.stroke,
                                                     qos_profile(RECORDED_PUB))
+        self.pub_clock = None
+        if cfg["lockstep"]:
+            self.pub_clock = self.create_publisher(Clock, "/clock", qos_profile(CLOCK_QOS))
+            self.clock_msg = Clock()
         self.diag = Diagnostics(self)
         self.cmd_sub = PolledSubscription(self, Vector3Stamped, TOPICS.command,
                                           qos_profile(CONTROL_SUB))
@@ -193,7 +211,8 @@ class DriverNode(Node):
                       cmd_clamped=0, cmd_foreign=0, cmd_frame=0, cmd_late=0, cmd_sent=0,
                       cmd_withheld=0, force_limited=0, passive_sent=0, heartbeats=0,
                       stale_events=0, link_fault_events=0, link_lost_events=0,
-                      hw_watchdog_events=0, hw_fault_events=0, lost_contact_steps=0)
+                      hw_watchdog_events=0, hw_fault_events=0, lost_contact_steps=0,
+                      lockstep_flush_timeouts=0)
         self.ready = False
         self.stale = False
         self.link_lost = False
@@ -437,9 +456,18 @@ class DriverNode(Node):
                 self.stale = False
             if self.link_fault:
                 self._send_passive(k)
+        if self.pub_clock is not None and self.c["published"] % LOCKSTEP_FLUSH_STEPS == 0:
+            # (the device waits meanwhile, up to its --lockstep-wait-s of 30 s: keep below)
+            if flush_publishers(self._sample_pubs(), timeout_s=_LOCKSTEP_FLUSH_S):
+                c["lockstep_flush_timeouts"] += 1
+            self.last_meas = time.monotonic()    # the wait is this host's, not the link's
         if self.max_steps and k >= self.max_steps:
             self.get_logger().info(f"drive complete: sample {k}")
             self._done = True
+
+    def _sample_pubs(self) -> list:
+        return [p for p in (self.pub_state, self.pub_imu, self.pub_applied, self.pub_floor,
+                            self.pub_tyre, self.pub_stroke) if p is not None]
 
     def _publish_applied(self, j: int, m) -> None:
         """/seat/applied for step j -> j+1 (stamp of sample j): the u the device reports it
@@ -502,11 +530,19 @@ class DriverNode(Node):
             st.effort = [m.actuator_force_n, 0.0, math.nan]
         self.pub_state.publish(st)
         self.c["published"] += 1
+        if self.pub_clock is not None:   # lockstep: simulated time is the device's
+            clk = self.clock_msg
+            clk.clock.sec, clk.clock.nanosec = sec, nsec
+            self.pub_clock.publish(clk)
 
     def _check_link(self, now: float) -> None:
         if self._k >= 0:
             age = now - self.last_meas
-            if age > self.cfg["link_timeout_s"]:
+            # lockstep: while the answer to the newest sample is outstanding, the device is
+            # waiting on this host; its silence is not a lost link
+            waiting = self.pub_clock is not None and self._last_ref < self._k \
+                and not self.stale
+            if age > self.cfg["link_timeout_s"] and not waiting:
                 if not self.link_lost:
                     self.link_lost = True
                     self.c["link_lost_events"] += 1
@@ -664,6 +700,8 @@ class DriverNode(Node):
     def _finish(self) -> None:
         self._running = False
         self._go_passive()
+        # the end of the drive must reach the recorder before this process exits
+        flush_publishers(self._sample_pubs(), timeout_s=10.0)
         try:
             self._publish_diagnostics()
         except Exception:

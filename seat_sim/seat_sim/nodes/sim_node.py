@@ -37,8 +37,9 @@ from seat_sim.params import GRAVITY_M_S2, BusSeatParams
 from seat_sim.paramspec import PLANT_PARAMS, RT_PARAMS, ParamSpec
 
 from .polling import PolledSubscription, SubscriptionWaiter
-from .common import (ERROR, OK, WARN, Diagnostics, StartupError, apply_rt_params,
-                     declare_params, flush_publishers, qos_profile, run_node)
+from .common import (ERROR, LOCKSTEP_FLUSH_S, LOCKSTEP_FLUSH_STEPS, OK, WARN, Diagnostics,
+                     StartupError, apply_rt_params, declare_params, flush_publishers,
+                     qos_profile, run_node)
 
 __all__ = ["SimNode", "SIM_PARAMS", "main"]
 
@@ -79,12 +80,6 @@ SIM_PARAMS = PLANT_PARAMS + (
 _ROAD_RING = 1 << 17  # samples of road kept (131 s at 1 kHz)
 _SAMPLE_HISTORY = 2000  # samples each 1 kHz publisher keeps for reliable readers (2 s)
 _LAT_RING = 1 << 14
-#: lockstep: every this many steps the plant waits until its reliable readers have caught up
-#: (well below _SAMPLE_HISTORY, so a starved recorder never loses a sample)
-_LOCKSTEP_FLUSH_STEPS = 250
-#: ... waiting at most this long [s] (a reader that does not catch up in that time is dead or
-#: hung: the drive goes on, counted in lockstep_flush_timeouts, and that reader loses samples)
-_LOCKSTEP_FLUSH_S = 60.0
 
 
 class SimNode(Node):
@@ -387,10 +382,10 @@ class SimNode(Node):
                 break
             k = self._step(k, t0)
             self._publish_clock(k)
-            if k % _LOCKSTEP_FLUSH_STEPS == 0:
+            if k % LOCKSTEP_FLUSH_STEPS == 0:
                 # flow control: running faster than real time, a lagging recorder must not
                 # fall more than the publishers' history behind (samples would be lost)
-                if flush_publishers(self._sample_pubs(), timeout_s=_LOCKSTEP_FLUSH_S):
+                if flush_publishers(self._sample_pubs(), timeout_s=LOCKSTEP_FLUSH_S):
                     c["lockstep_flush_timeouts"] += 1
             if self.max_steps and k >= self.max_steps:
                 self._log_complete(k)

@@ -58,7 +58,9 @@ def summarize_run(run_dir: Path, opt=None, offline: bool = True, estimator: str 
     out["fa_max_abs"] = float(np.max(np.abs(d.x[:, 6]))) if len(d.x) else 0.0
     out["rates_hz"] = {"imu": rate_hz(np.round(d.imu_t * 1e9).astype(np.int64)),
                        "state": rate_hz(d.state_stamp_ns),
-                       "command": rate_hz(np.sort(d.cmd_log_ns))}
+                       # answers per second of plant time (in lockstep the wall clock
+                       # says nothing about the loop): distinct states answered
+                       "command": rate_hz(np.unique(d.cmd_stamp_ns[~d.cmd_notice]))}
     sim = d.last_diagnostic("seat_sim") or d.last_diagnostic("seat_driver")
     if sim:
         out["sim"] = sim["values"]

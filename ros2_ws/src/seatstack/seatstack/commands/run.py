@@ -55,7 +55,8 @@ def add_parser(p) -> None:
     p.add_argument("--lockstep", action="store_true",
                    help="simulated time: the plant publishes /clock and steps as soon as the "
                         "controller has answered, every node uses use_sim_time; the result "
-                        "equals the offline engine's whatever the load (docs/architecture.md)")
+                        "equals the offline engine's whatever the load (with --plant driver "
+                        "the emulator runs --lockstep; docs/architecture.md)")
     p.add_argument("--compose", action="store_true",
                    help="all nodes in one process on one executor (for comparison)")
     p.add_argument("--network", action="store_true",

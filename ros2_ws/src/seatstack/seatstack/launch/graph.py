@@ -243,9 +243,8 @@ def build_params(opt: RunOptions) -> dict[str, dict]:
             for key, value in params.items():
                 merged[node].setdefault(key, value)
     if opt.lockstep:
-        if opt.plant != "sim":
-            raise LaunchError("--lockstep needs --plant sim: real hardware keeps its own time")
-        merged["seat_sim"]["lockstep"] = True
+        # the plant (the simulator, or the driver with the emulator in lockstep) owns time
+        merged["seat_driver" if opt.plant == "driver" else "seat_sim"]["lockstep"] = True
         merged["lqr_controller"]["lockstep"] = True
     # 3. validate every value, and the physics of the plant parameters
     for node, params in merged.items():
@@ -261,7 +260,8 @@ def build_params(opt: RunOptions) -> dict[str, dict]:
             except ValueError as exc:
                 raise LaunchError(f"{node}: {exc}") from None
     if opt.lockstep:
-        # every node but the plant, which owns /clock, follows the simulated clock
+        # every node but the plant, which owns /clock, follows the simulated clock (the
+        # road node's section is inert with --plant driver: the emulator has the road)
         for node in ("lqr_controller", "comfort_monitor", "road_profile"):
             merged[node]["use_sim_time"] = True
     # sections for every node (those not started, e.g. seat_sim with --plant driver, are
@@ -287,6 +287,8 @@ def emulator_args(opt: RunOptions, params: dict) -> list[str]:
     rt = params.get("seat_driver", {}).get("ros__parameters", {}).get("rt_priority", 0)
     if rt:
         args += ["--rt-priority", str(int(rt))]
+    if opt.lockstep:
+        args += ["--lockstep"]
     return args
 
 
