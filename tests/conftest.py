@@ -1,7 +1,7 @@
 """Test-wide setup.
 
-Every test run gets its own ROS 2 domain (ROS_DOMAIN_ID derived from the pid, in 1..100) and
-localhost-only discovery, set in this process's environment before rclpy is imported, so
+Every test run gets its own ROS 2 domain (ROS_DOMAIN_ID derived from the pid, in 1..100),
+localhost-only discovery and the graph's Fast DDS profile, set in this process's environment before rclpy is imported, so
 every child process inherits it. Use the ``procs`` fixture to start node processes: each gets
 its own process group and is killed at teardown, so no process outlives a test.
 
@@ -33,6 +33,13 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
 os.environ["PYTHONUNBUFFERED"] = "1"
 os.environ.setdefault("MPLBACKEND", "Agg")
+# the graph's own Fast DDS profile (what `seatstack run` gives its nodes: localhost
+# transports, a 2 s participant lease) for every node a test starts by hand too; without it a
+# SIGKILLed reader stays matched for the default 20 s lease, and a plant in lockstep, which
+# waits for its reliable readers' acks, waits on the dead one
+from seatstack.launch.processes import fastdds_profile_file  # noqa: E402
+
+os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(fastdds_profile_file(False)))
 
 
 #: above this share of CPU time taken by the hypervisor (steal) during a timed drive, the

@@ -26,9 +26,12 @@ def _last_float(bag_dir, topic):
 
 def test_play_into_a_fresh_monitor_reproduces_the_live_metrics(tmp_path, procs):
     run = tmp_path / "run"
+    # lockstep: the live monitor weighted every sample (the plant let its reliable readers
+    # catch up), so its figure is the whole drive's, whatever the load; and the player lets
+    # the fresh monitor catch up too
     p = subprocess.run([*SEATSTACK, "run", "--quiet", "--no-offline", "--bag", str(run),
-                        "--duration", "6", "--road", "C", "--speed", "60"],
-                       capture_output=True, text=True, timeout=180)
+                        "--duration", "6", "--road", "C", "--speed", "60", "--lockstep"],
+                       capture_output=True, text=True, timeout=400)
     assert p.returncode == 0, p.stderr
     live = _last_float(run / "graph", "/comfort/aw_rms")
     assert live is not None and live > 0.1

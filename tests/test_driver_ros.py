@@ -323,19 +323,22 @@ def test_serial_pty_drive_without_plant_state(tmp_path, procs):
     carries NaN where nothing is measured, /bus/tyre_force is not published, the raw
     measurements are; garbage on the line is skipped without losing a frame (a frame is
     lost only when the line was full and the emulator could not write it); the driver ends
-    by itself when the device reports the end of the drive."""
+    by itself when the device reports the end of the drive. In lockstep (emulator, driver
+    and controller), so that the recorder keeps every sample by design: the driver lets its
+    reliable readers catch up every 250 samples and at the end."""
     tty = tmp_path / "seat_tty"
     emu = procs.python("-m", "seat_sim.hardware.emulator", "--transport", "pty",
                        "--pty-link", str(tty), "--duration-s", "2.0", "--no-state",
-                       "--fault", "garbage:0.1", stdout=_log(tmp_path, "emulator"),
-                       stderr=subprocess.STDOUT)
+                       "--lockstep", "--fault", "garbage:0.1",
+                       stdout=_log(tmp_path, "emulator"), stderr=subprocess.STDOUT)
     _wait_for(tmp_path / "emulator.log", r"pty: (\S+)", emu)
     topics = [f"{t}:{ty}" for t, ty in SIM_TOPICS.items()] + [
         "/seat/stroke:sensor_msgs/msg/JointState", "/bus/floor_imu:sensor_msgs/msg/Imu"]
-    pf = _params(tmp_path, {"transport": "serial", "device": str(tty), "publish_raw": True},
-                 {"controller": "passive"}, topics)
+    pf = _params(tmp_path, {"transport": "serial", "device": str(tty), "publish_raw": True,
+                            "lockstep": True},
+                 {"controller": "passive", "lockstep": True}, topics)
     g = _start_graph(procs, tmp_path, pf)
-    assert g["driver"].wait(timeout=90) == 0, (tmp_path / "driver.log").read_text()
+    assert g["driver"].wait(timeout=180) == 0, (tmp_path / "driver.log").read_text()
     assert emu.wait(timeout=10) == 0
     time.sleep(0.5)
     g["recorder"].send_signal(signal.SIGINT)
@@ -354,9 +357,13 @@ def test_serial_pty_drive_without_plant_state(tmp_path, procs):
                                        (tmp_path / "emulator.log").read_text()).group(1))
     assert int(v["garbage_bytes"]) > 0
     assert int(v["seq_lost"]) <= emu_summary["send_errors"]
-    assert int(v["published"]) == len(run.state_stamp_ns) > 500
-    # the record of every step into a published sample; a passive controller: u = 0 on each
-    assert np.array_equal(run.applied_stamp_ns, run.state_stamp_ns[1:] - 1_000_000)
+    # every sample from the first one recorded to the end of the drive (the recorder
+    # subscribes to each topic once it discovers its publisher; from then on, lockstep loses
+    # nothing), and the record of every step into a published sample, to the last
+    assert np.all(ds == 1_000_000) and int(v["published"]) >= len(run.state_stamp_ns) > 500
+    assert np.all(np.diff(run.applied_stamp_ns) == 1_000_000)
+    assert run.applied_stamp_ns[-1] == run.state_stamp_ns[-1] - 1_000_000
+    # a passive controller: u = 0 on each
     assert np.all(run.applied_u == 0.0)
     assert "EMULATED" not in v["hw_flags"]
     assert "reports the end of the drive" in (tmp_path / "driver.log").read_text()

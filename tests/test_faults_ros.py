@@ -474,8 +474,11 @@ def test_controller_sigkill_plant_applies_zero_within_the_timeout(graph_run):
           f"command there: {last_copy - trip.k_cmd:+d} steps){ghost}")
     # /diagnostics: the plant's ERROR naming the stale command, in the bag and live, with
     # the age the record shows
+    # (the report of the event carries command_age_ms; the periodic status repeats the
+    # ERROR while passive, without it)
     errs = [s for s in bag.diag_of("seat_sim") if s["level"] == 2
-            and "stale command" in s["message"] and s["t_ns"] > ph.t["ctl_kill"]]
+            and "stale command" in s["message"] and s["t_ns"] > ph.t["ctl_kill"]
+            and "command_age_ms" in s["values"]]
     assert errs and "seat/actuator_cmd" in errs[0]["message"]
     assert float(errs[0]["values"]["command_age_ms"]) == pytest.approx(TIMEOUT_STEPS * 1.0)
     # road, plant, monitor and recorder kept running

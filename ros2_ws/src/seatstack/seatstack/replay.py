@@ -5,6 +5,9 @@ divided by ``rate``, as the recorded CDR bytes (no deserialisation). ``topics`` 
 subset, ``remap`` renames (``/old=/new``), ``clock`` also publishes /clock (rosgraph_msgs
 Clock, at ``clock_hz``) with the bag's time so nodes with use_sim_time follow it.
 QoS: reliable, depth 1000, and transient-local for the road (as the graph offers it).
+Lossless for reliable subscribers: every 250 messages, and at the end, the player waits until
+they have acknowledged what it sent (a slow subscriber slows the playback, never loses a
+message; best-effort subscribers are not waited for).
 """
 from __future__ import annotations
 
@@ -23,6 +26,12 @@ def _msg_class(type_name: str):
     return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
+#: every this many messages, wait until the reliable subscribers have acknowledged them
+#: (well below the publishers' depth of 1000), at most _FLUSH_S [s]
+_FLUSH_EVERY = 250
+_FLUSH_S = 30.0
+
+
 def play(bag_dir: str | Path, *, rate: float = 1.0, topics: list[str] | None = None,
          remap: dict[str, str] | None = None, clock: bool = False, clock_hz: float = 100.0,
          wait_for_subscribers_s: float = 0.0, progress=None) -> dict[str, int]:
@@ -30,6 +39,8 @@ def play(bag_dir: str | Path, *, rate: float = 1.0, topics: list[str] | None = N
     import rclpy
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
+
+    from seat_sim.nodes.common import flush_publishers
 
     if not (rate > 0):
         raise BagError(f"--rate must be > 0, got {rate!r}")
@@ -59,6 +70,7 @@ def play(bag_dir: str | Path, *, rate: float = 1.0, topics: list[str] | None = N
                 p.get_subscription_count() > 0 for p, _ in pubs.values()):
             time.sleep(0.05)
         t_bag0 = None
+        sent = 0
         t_wall0 = time.monotonic()
         next_clock = 0.0
         for m in reader.messages(wanted):
@@ -71,6 +83,11 @@ def play(bag_dir: str | Path, *, rate: float = 1.0, topics: list[str] | None = N
             pub, out = pubs[m.topic]
             pub.publish(m.data)            # raw CDR, as recorded
             counts[out] += 1
+            sent += 1
+            if sent % _FLUSH_EVERY == 0:
+                # flow control: a subscriber that falls behind slows the playback down
+                # instead of losing messages (each publisher keeps 1000 of them)
+                flush_publishers([p for p, _ in pubs.values()], timeout_s=_FLUSH_S)
             if clock_pub is not None and time.monotonic() >= next_clock:
                 c = Clock()
                 c.clock.sec, c.clock.nanosec = divmod(m.log_time_ns, 1_000_000_000)
@@ -78,7 +95,8 @@ def play(bag_dir: str | Path, *, rate: float = 1.0, topics: list[str] | None = N
                 next_clock = time.monotonic() + 1.0 / clock_hz
             if progress is not None:
                 progress(m.log_time_ns - t_bag0)
-        time.sleep(0.5)   # let reliable deliveries finish before the publishers go away
+        # every reliable subscriber has all of it before the publishers go away
+        flush_publishers([p for p, _ in pubs.values()], timeout_s=_FLUSH_S)
         node.destroy_node()
     finally:
         rclpy.try_shutdown()

@@ -203,7 +203,9 @@ class _BagThread(threading.Thread):
                 t0 = time.monotonic()
                 self._register()
                 self._take_all()
-                if last_round:                 # what was pending when asked to stop
+                if last_round:                 # what was pending when asked to stop: all of
+                    while self._take_all():    # it (a batch is _DRAIN_LIMIT per topic)
+                        pass
                     break
                 bag.flush_due()
                 self.stop_when_empty.wait(max(0.0, _TAKE_PERIOD_S - (time.monotonic() - t0)))
