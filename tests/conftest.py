@@ -42,40 +42,6 @@ from seatstack.launch.processes import fastdds_profile_file  # noqa: E402
 os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(fastdds_profile_file(False)))
 
 
-#: above this share of CPU time taken by the hypervisor (steal) during a timed drive, the
-#: closed-loop comfort claims of the graph tests are reported as expected failures instead of
-#: asserted: on this shared VM, 20-36 % steal was measured at times, and the 1 kHz Python
-#: loop then misses so many deadlines that the comfort reflects the host, not the code
-STEAL_LIMIT = 0.10
-
-
-class StealMeter:
-    """Share of all CPUs' time the hypervisor took (``steal`` of /proc/stat) since creation."""
-
-    def __init__(self) -> None:
-        self.start = self._read()
-
-    @staticmethod
-    def _read() -> tuple[int, int]:
-        with open("/proc/stat") as fh:
-            f = [int(v) for v in fh.readline().split()[1:]]
-        return f[7], sum(f[:8])
-
-    def fraction(self) -> float:
-        s1, t1 = self._read()
-        return (s1 - self.start[0]) / max(1, t1 - self.start[1])
-
-
-def comfort_claim(ok: bool, msg: str, steal: float) -> None:
-    """Assert a timing-sensitive comfort claim, unless the host took > STEAL_LIMIT of the CPU
-    (then xfail with the measured figures, never a silent pass)."""
-    msg = f"{msg}; hypervisor steal {100 * steal:.0f} % of CPU time during the drive(s)"
-    print(msg)
-    if not ok and steal > STEAL_LIMIT:
-        pytest.xfail(f"{msg}: above {100 * STEAL_LIMIT:.0f} % steal this is not asserted")
-    assert ok, msg
-
-
 def ros_env(**extra: str) -> dict[str, str]:
     """The environment for a child process on this run's isolated domain."""
     env = dict(os.environ)

@@ -536,6 +536,11 @@ def inject_cmd(args) -> int:
             s = next_state() or 0
             for i in range(int(count)):
                 send(s + 7 + 1000 * i, "burst", CMD_BURST_U)   # between samples: no state
+            # until its reliable readers (the recorder) have acknowledged the burst, every
+            # publish on this writer walks their unacknowledged changes (Fast DDS), and the
+            # answers that follow would reach the plant too late to be applied
+            from seat_sim.nodes.common import flush_publishers
+            flush_publishers([pub], timeout_s=60.0)
             continue
         if kind not in values:
             raise SystemExit(f"inject cmd: unknown kind {kind!r}")
