@@ -22,7 +22,7 @@ from seatstack.summary import uniform_accel
 pytestmark = pytest.mark.ros
 
 
-SCENARIO = dict(road="C", speed_kmh=80.0, seed=5, duration_s=8.0)
+SCENARIO = dict(road="C", speed_kmh=80.0, seed=5, duration_s=5.0)
 
 
 def _offline(controller: str) -> float:

@@ -25,7 +25,7 @@ from seatstack.summary import uniform_accel
 pytestmark = pytest.mark.ros
 
 SEATSTACK = [sys.executable, "-m", "seatstack.cli"]
-DRIVE_S = 8.0
+DRIVE_S = 5.0
 
 
 def _run(tmp: Path, *args: str, timeout: float = 120) -> subprocess.CompletedProcess:

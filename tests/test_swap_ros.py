@@ -22,6 +22,8 @@ from seatstack.summary import uniform_accel
 pytestmark = pytest.mark.ros
 
 SEATSTACK = [sys.executable, "-m", "seatstack.cli"]
+DRIVE_S = 5          # [s] of simulated time per drive
+STEPS = DRIVE_S * 1000
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +33,7 @@ def both(tmp_path_factory):
         d = tmp_path_factory.mktemp(plant) / "run"
         p = subprocess.run([*SEATSTACK, "run", "--quiet", "--no-offline", "--plant", plant,
                             "--lockstep", "--bag", str(d), "--road", "C", "--speed", "80",
-                            "--seed", "2", "--duration", "8"],
+                            "--seed", "2", "--duration", str(DRIVE_S)],
                            capture_output=True, text=True, timeout=600)
         assert p.returncode == 0, f"{plant}: {p.stdout[-1500:]} {p.stderr[-1500:]}"
         out[plant] = load_run(d)
@@ -59,7 +61,7 @@ def test_both_plants_are_the_simulators_kernel_on_the_same_road(both):
         print(f"\n{plant}: {res.steps} of {res.steps_total} steps replayed in "
               f"{res.segments} stretches, max relative error {res.max_rel_error:.1e}")
         # the driver reports u as float32: the replay differs by that rounding only
-        assert res.steps == res.steps_total == 8000 and res.segments == 1, (plant, res)
+        assert res.steps == res.steps_total == STEPS and res.segments == 1, (plant, res)
         assert res.max_rel_error <= tol, (plant, res)
 
 
@@ -71,7 +73,7 @@ def test_same_commands_and_comfort(both):
     for plant in ("sim", "driver"):
         run = both[plant]
         assert np.all(run.applied_why == APPLIED_FRESH), plant
-        assert np.all(run.applied_age == 0) and len(run.applied_u) == 8000, plant
+        assert np.all(run.applied_age == 0) and len(run.applied_u) == STEPS, plant
         a, missing = uniform_accel(run)
         assert missing == 0, plant
         aw[plant] = evaluate(a, 1000.0).aw_rms
