@@ -255,3 +255,35 @@ def test_bag_write_many_equals_write_one_by_one(tmp_path, split_s, chunk_bytes):
     assert digests["many"] == digests["one"] == digests["many_fallback"]
     assert digests["one"][1] == sum(len(b[1]) for b in batches)
     assert (digests["one"][2] > 1) == (split_s > 0)
+
+
+@pytest.mark.parametrize("batched", [True, False])
+def test_a_chunk_spans_less_than_chunk_duration_when_batches_go_back_in_time(tmp_path,
+                                                                             batched):
+    """The recorder writes one topic's batch after another's, so log times go back in time
+    at each topic change: still every chunk spans less than chunk_duration of log time (what
+    a SIGKILL loses with the open chunk is less than that on every topic). Read back with
+    mcap's own reader."""
+    from mcap.reader import make_reader
+
+    from seatstack.bag import BagWriter
+    t0 = 1_797_000_000_000_000_000
+    w = BagWriter(tmp_path / "bag", fsync=False, chunk_duration_s=0.3)
+    w.open()
+    ids = [w.add_topic(f"/t{i}", "std_msgs/msg/Float64") for i in range(2)]
+    data = [bytes(12)] * 500
+    for rnd in range(3):                      # 3 rounds of 0.5 s of both topics, 1 kHz
+        log = [t0 + (rnd * 500 + i) * 1_000_000 for i in range(500)]
+        for tid in ids:
+            if batched:
+                w.write_many(tid, data, log, log, list(range(1, 501)))
+            else:
+                for d, t in zip(data, log):
+                    w.write(tid, d, t, t)
+    w.close()
+    spans = []
+    for f in sorted((tmp_path / "bag").glob("*.mcap")):
+        with open(f, "rb") as fh:
+            summary = make_reader(fh).get_summary()
+            spans += [c.message_end_time - c.message_start_time for c in summary.chunk_indexes]
+    assert len(spans) >= 5 and max(spans) < 300_000_000, spans

@@ -106,7 +106,8 @@ class McapFile:
         self._channel_ids: dict[str, int] = {}
         self._chunk_bytes = 0
         self._chunk_index_bytes = 0
-        self._chunk_first_ns: int | None = None
+        self._chunk_first_ns: int | None = None   # earliest log time in the open chunk
+        self._chunk_last_ns: int | None = None    # latest
         #: ``time.monotonic_ns()`` when the open chunk got its first message, or ``None``.
         self.chunk_wall_ns: int | None = None
         self.message_count = 0
@@ -142,21 +143,29 @@ class McapFile:
 
     @property
     def chunk_first_ns(self) -> int | None:
-        """Log time (integer ns) of the open chunk's first message, or ``None`` if empty."""
+        """Earliest log time (integer ns) in the open chunk, or ``None`` if empty."""
         return self._chunk_first_ns
 
     def write(self, channel_id: int, data: bytes, log_time_ns: int, publish_time_ns: int,
               sequence: int = 0) -> None:
         """Add one message (times in integer nanoseconds since the epoch)."""
-        first = self._chunk_first_ns
-        if first is not None and log_time_ns - first >= self._chunk_duration_ns:
+        # a chunk spans less than chunk_duration of log time, whatever the order of the
+        # messages (a batch of one topic after a batch of another goes back in time): so
+        # what a SIGKILL loses with the open chunk is less than that, on every topic
+        first, last = self._chunk_first_ns, self._chunk_last_ns
+        if first is not None and (max(last, log_time_ns) - min(first, log_time_ns)
+                                  >= self._chunk_duration_ns):
             self.emit_chunk()
             first = None
         self._writer.add_message(channel_id=channel_id, log_time=log_time_ns, data=data,
                                  publish_time=publish_time_ns, sequence=sequence)
         if first is None:
-            self._chunk_first_ns = log_time_ns
+            self._chunk_first_ns = self._chunk_last_ns = log_time_ns
             self.chunk_wall_ns = time.monotonic_ns()
+        elif log_time_ns < first:
+            self._chunk_first_ns = log_time_ns
+        elif log_time_ns > last:
+            self._chunk_last_ns = log_time_ns
         self._chunk_bytes += len(data) + _MESSAGE_OVERHEAD
         self._chunk_index_bytes += _INDEX_ENTRY
         self.message_count += 1
@@ -175,7 +184,7 @@ class McapFile:
         finish_open_chunk(self._writer)
         self._chunk_bytes = 0
         self._chunk_index_bytes = 0
-        self._chunk_first_ns = None
+        self._chunk_first_ns = self._chunk_last_ns = None
         self.chunk_wall_ns = None
         self._sync()
         return True

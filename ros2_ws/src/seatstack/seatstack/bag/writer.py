@@ -501,7 +501,8 @@ def _batch_seam_ok(file: McapFile) -> bool:
         cb = getattr(w, "_Writer__chunk_builder", None)
         ok = (cb is not None and hasattr(getattr(cb, "record_writer", None), "_buffer")
               and hasattr(cb, "message_indices") and hasattr(w, "_Writer__statistics")
-              and all(hasattr(file, a) for a in ("_chunk_first_ns", "_chunk_duration_ns",
+              and all(hasattr(file, a) for a in ("_chunk_first_ns", "_chunk_last_ns",
+                                                  "_chunk_duration_ns",
                                                   "_chunk_size", "_chunk_bytes",
                                                   "_chunk_index_bytes")))
         file._batch_seam_ok = ok
@@ -533,13 +534,15 @@ def append_messages(file: McapFile, channel_id: int, datas: list[bytes], log_ns:
     pack = _MESSAGE_HEADER.pack
     n = len(datas)
     i = 0
+    dur = file._chunk_duration_ns
     while i < n:
         if file._chunk_first_ns is None:
-            file._chunk_first_ns = log_ns[i]
+            file._chunk_first_ns = file._chunk_last_ns = log_ns[i]
             file.chunk_wall_ns = time.monotonic_ns()
-        limit = file._chunk_first_ns + file._chunk_duration_ns
-        if log_ns[i] >= limit:               # the open chunk spans enough data time
-            file.emit_chunk()
+        cf, cl = file._chunk_first_ns, file._chunk_last_ns
+        lt = log_ns[i]
+        if (lt if lt > cl else cl) - (lt if lt < cf else cf) >= dur:
+            file.emit_chunk()                # the open chunk spans enough data time
             continue
         room = file._chunk_size - file._chunk_bytes
         buf = cb.record_writer._buffer
@@ -551,8 +554,11 @@ def append_messages(file: McapFile, channel_id: int, datas: list[bytes], log_ns:
         j, size, full = i, 0, False
         while j < n:
             lt = log_ns[j]
-            if lt >= limit:                  # past the chunk's data-time bound
+            hi_ = lt if lt > cl else cl
+            lo_ = lt if lt < cf else cf
+            if hi_ - lo_ >= dur:             # past the chunk's data-time bound
                 break
+            cf, cl = lo_, hi_
             d = datas[j]
             add_index((lt, buf.tell()))
             put(pack(_MESSAGE_OPCODE, 22 + len(d), channel_id, seqs[j] & 0xFFFFFFFF, lt,
@@ -576,6 +582,7 @@ def append_messages(file: McapFile, channel_id: int, datas: list[bytes], log_ns:
             cb.message_end_time = max(cb.message_end_time, hi)
             cb.num_messages += m
             file._chunk_bytes += size
+            file._chunk_first_ns, file._chunk_last_ns = cf, cl
             file._chunk_index_bytes += _INDEX_ENTRY * m
             file.message_count += m
             file.counts[channel_id] += m
