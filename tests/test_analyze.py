@@ -138,12 +138,15 @@ def analyze(*args, capsys=None) -> tuple[int, str, str]:
 # -- fixtures -----------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def recorded_run(tmp_path_factory) -> Path:
-    """One real drive of the node graph (processes, Fast DDS, the recorder's MCAP)."""
+    """One real drive of the node graph (processes, Fast DDS, the recorder's MCAP), in
+    lockstep: the recorder and the monitor then get every sample by design, so what the
+    monitor logged live and what the analysis recomputes from the bag agree whatever the
+    load (in real time each may lose different samples on a starved machine)."""
     run_dir = tmp_path_factory.mktemp("analyze") / "run"
     proc = subprocess.run(
         [sys.executable, "-m", "seatstack.cli", "run", "--duration", "3", "--bag",
-         str(run_dir), "--quiet", "--no-offline"],
-        capture_output=True, text=True, timeout=150)   # inherits the isolated domain
+         str(run_dir), "--quiet", "--no-offline", "--lockstep"],
+        capture_output=True, text=True, timeout=300)   # inherits the isolated domain
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return run_dir
 
