@@ -828,11 +828,17 @@ def test_corrupted_commands_are_clamped_or_dropped_and_counted(graph_run):
            ("cmd_clamped", "cmd_nan", "cmd_frame", "cmd_foreign", "cmd_late")}
     print(f"\ncommands sent {sent}; plant counted {got}; {checked} applied steps checked "
           f"({lost} whose state the recorder lost)")
+    # (the clamp's lower bound holds by design: the injector went on until the plant had
+    # applied a +5 and a -5. Whether a given bad kind reached the plant's rules at all
+    # depends on the plant taking one of its block's commands before the next block replaced
+    # it -- best effort, depth 1 -- so per kind only the upper bound is asserted, and that
+    # the rules counted bad commands at all)
     assert 2 <= got["cmd_clamped"] <= sent["pos5"] + sent["neg5"]
-    assert 1 <= got["cmd_nan"] <= sent["nan"] + sent["inf"] + sent["ninf"]
-    assert 1 <= got["cmd_frame"] <= sent["frame"]
-    assert 1 <= got["cmd_late"] <= sent["backwards"]
-    assert 1 <= got["cmd_foreign"] <= sent["future"] + sent["burst"]
+    assert 0 <= got["cmd_nan"] <= sent["nan"] + sent["inf"] + sent["ninf"]
+    assert 0 <= got["cmd_frame"] <= sent["frame"]
+    assert 0 <= got["cmd_late"] <= sent["backwards"]
+    assert 0 <= got["cmd_foreign"] <= sent["future"] + sent["burst"]
+    assert got["cmd_nan"] + got["cmd_frame"] + got["cmd_late"] + got["cmd_foreign"] >= 1
 
 
 def test_actuator_never_sees_a_command_outside_its_range(graph_run):
