@@ -10,16 +10,44 @@ Every road satisfies the :class:`Road` protocol. Formulas, defaults and sources:
 """
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+import importlib
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
-from .csv_road import PAST_END_MODES, MeasuredRoad
 from .errors import RoadError
-from .iso8608 import (ISO_CLASSES, N0_CYCLES_M, PAPER_CLASSES, ROAD_CLASSES, WAVINESS,
-                      RoadClass, psd_m3, road_class, road_class_names)
-from .synthesis import HAVE_NUMBA, RoadSpec, SyntheticRoad
-from .timebase import n_samples_for, road_time_series, speed_ms
+
+if TYPE_CHECKING:
+    from .csv_road import PAST_END_MODES, MeasuredRoad
+    from .iso8608 import (ISO_CLASSES, N0_CYCLES_M, PAPER_CLASSES, ROAD_CLASSES, WAVINESS,
+                          RoadClass, psd_m3, road_class, road_class_names)
+    from .synthesis import HAVE_NUMBA, RoadSpec, SyntheticRoad
+    from .timebase import n_samples_for, road_time_series, speed_ms
+
+#: public name -> the submodule that defines it. Imported on first use (PEP 562), so that
+#: ``import road_profile.errors`` (the CLI's error path) does not compile the numba kernels.
+_LAZY = {
+    **dict.fromkeys(("PAST_END_MODES", "MeasuredRoad"), "csv_road"),
+    **dict.fromkeys(("ISO_CLASSES", "N0_CYCLES_M", "PAPER_CLASSES", "ROAD_CLASSES",
+                     "WAVINESS", "RoadClass", "psd_m3", "road_class", "road_class_names"),
+                    "iso8608"),
+    **dict.fromkeys(("HAVE_NUMBA", "RoadSpec", "SyntheticRoad"), "synthesis"),
+    **dict.fromkeys(("n_samples_for", "road_time_series", "speed_ms"), "timebase"),
+}
+
+
+def __getattr__(name: str):
+    mod = _LAZY.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'road_profile' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{mod}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
+
 
 __all__ = [
     "Road",

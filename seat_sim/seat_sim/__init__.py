@@ -4,11 +4,41 @@ Core modules (no ROS): :mod:`.params` (Table 1), :mod:`.model` (eqs. 1-8),
 :mod:`.discrete` (exact ZOH), :mod:`.kernels` (compiled step), :mod:`.tyre` (eq. 26).
 ROS adapters live in :mod:`seat_sim.nodes`.
 """
-from .discrete import DiscreteModel, discretize
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
+
 from .errors import ParameterError
-from .model import (N_STATES, STATE_NAMES, STATE_UNITS, continuous_model,
-                    damped_natural_frequencies_hz, equilibrium_state)
-from .params import GRAVITY_M_S2, TABLE1, BusSeatParams
+
+if TYPE_CHECKING:
+    from .discrete import DiscreteModel, discretize
+    from .model import (N_STATES, STATE_NAMES, STATE_UNITS, continuous_model,
+                        damped_natural_frequencies_hz, equilibrium_state)
+    from .params import GRAVITY_M_S2, TABLE1, BusSeatParams
+
+#: public name -> the submodule that defines it, imported on first use (PEP 562): importing
+#: a light submodule (errors, interfaces, paramspec) does not load scipy or numba
+_LAZY = {
+    **dict.fromkeys(("DiscreteModel", "discretize"), "discrete"),
+    **dict.fromkeys(("N_STATES", "STATE_NAMES", "STATE_UNITS", "continuous_model",
+                     "damped_natural_frequencies_hz", "equilibrium_state"), "model"),
+    **dict.fromkeys(("GRAVITY_M_S2", "TABLE1", "BusSeatParams"), "params"),
+}
+
+
+def __getattr__(name: str):
+    mod = _LAZY.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'seat_sim' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{mod}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
+
 
 __all__ = [
     "BusSeatParams", "TABLE1", "GRAVITY_M_S2", "ParameterError", "continuous_model",

@@ -17,17 +17,47 @@ See ``docs/comfort.md`` for formulas, conventions and validity notes.
 """
 from __future__ import annotations
 
-from .bands import BANDS, LABELS, ComfortBand, classify
-from .csvlog import AccelLog, read_accel_csv
-from .exposure import (
-    ACTION_A8_M_S2, ACTION_VDV_M_S175, LIMIT_A8_M_S2, LIMIT_VDV_M_S175, a8, a8_status,
-    vdv_exposure, vdv_status,
-)
-from .metrics import ComfortMetrics, evaluate, running_rms, weighted_acceleration
-from .stream import StreamingComfort
-from .weighting import (
-    MIN_FS_HZ, AnalogSection, WkDesign, analog_sections, design_wk, wk_magnitude_analog, wk_sos,
-)
+import importlib
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .bands import BANDS, LABELS, ComfortBand, classify
+    from .csvlog import AccelLog, read_accel_csv
+    from .exposure import (ACTION_A8_M_S2, ACTION_VDV_M_S175, LIMIT_A8_M_S2,
+                           LIMIT_VDV_M_S175, a8, a8_status, vdv_exposure, vdv_status)
+    from .metrics import ComfortMetrics, evaluate, running_rms, weighted_acceleration
+    from .stream import StreamingComfort
+    from .weighting import (MIN_FS_HZ, AnalogSection, WkDesign, analog_sections, design_wk,
+                            wk_magnitude_analog, wk_sos)
+
+#: public name -> the submodule that defines it, imported on first use (PEP 562): the
+#: bands and the exposure limits do not load scipy.signal
+_LAZY = {
+    **dict.fromkeys(("BANDS", "LABELS", "ComfortBand", "classify"), "bands"),
+    **dict.fromkeys(("AccelLog", "read_accel_csv"), "csvlog"),
+    **dict.fromkeys(("ACTION_A8_M_S2", "ACTION_VDV_M_S175", "LIMIT_A8_M_S2",
+                     "LIMIT_VDV_M_S175", "a8", "a8_status", "vdv_exposure", "vdv_status"),
+                    "exposure"),
+    **dict.fromkeys(("ComfortMetrics", "evaluate", "running_rms", "weighted_acceleration"),
+                    "metrics"),
+    **dict.fromkeys(("StreamingComfort",), "stream"),
+    **dict.fromkeys(("MIN_FS_HZ", "AnalogSection", "WkDesign", "analog_sections",
+                     "design_wk", "wk_magnitude_analog", "wk_sos"), "weighting"),
+}
+
+
+def __getattr__(name: str):
+    mod = _LAZY.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'seat_control.comfort' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{mod}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
+
 
 __all__ = [
     "AnalogSection", "WkDesign", "analog_sections", "design_wk", "wk_sos",

@@ -3,12 +3,6 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
-
-from seat_control.lqr import PAPER_K, BrysonWeights, design_lqr
-from seat_sim.model import STATE_NAMES, STATE_UNITS, continuous_model
-from seat_sim.params import TABLE1
-
 __all__ = ["add_parser", "run"]
 
 
@@ -21,6 +15,11 @@ def add_parser(p) -> None:
 
 
 def run(args) -> int:
+    import numpy as np
+
+    from seat_control.lqr import PAPER_K, BrysonWeights, design_lqr
+    from seat_sim.model import STATE_NAMES, STATE_UNITS, continuous_model
+    from seat_sim.params import TABLE1
     base = BrysonWeights()
     w = BrysonWeights(tuple(args.y_max) if args.y_max else base.y_max,
                       tuple(args.alpha) if args.alpha else base.alpha,

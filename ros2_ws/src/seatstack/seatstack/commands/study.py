@@ -4,8 +4,6 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from ..study.runner import StudyConfig, run_study
-
 __all__ = ["add_parser", "run"]
 
 
@@ -39,6 +37,7 @@ def add_parser(p) -> None:
 
 def run(args) -> int:
     from ..errors import SeatstackError
+    from ..study.runner import StudyConfig, run_study
     try:
         seeds = tuple(_seeds(args.seeds))
         speeds = (tuple(float(s) for s in args.speeds.split(",") if s.strip())
