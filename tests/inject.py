@@ -487,7 +487,9 @@ def inject_cmd(args) -> int:
     A kind in ``--until-applied`` is sent on past its count until the plant's own record
     (/seat/applied) shows a step that applied one of the block's commands (or
     ``--until-limit-s`` passed): whether any one command is applied depends on its arriving
-    within the plant's command timeout, so each such kind is known to have been applied."""
+    within the plant's command timeout, so each such kind is known to have been applied.
+    Only the first block of a kind that gets confirmed goes on past its count; later blocks
+    of a confirmed kind send their count and no more."""
     rclpy, stop = _init()
     from geometry_msgs.msg import Vector3Stamped
     from sensor_msgs.msg import JointState
@@ -549,7 +551,7 @@ def inject_cmd(args) -> int:
         i = 0
         while True:
             if i >= int(count):
-                if kind not in must_apply:
+                if kind not in must_apply or confirmed.get(kind):
                     break
                 if watch.hit.is_set():
                     confirmed[kind] = True
@@ -671,7 +673,7 @@ class Graph:
     # -- processes
     #: nice level of the graph's own processes: on a shared, loaded test machine unrelated
     #: processes must not starve the graph (as on a dedicated bench PC); the injectors run
-    #: at the normal level
+    #: at the normal level, but for GRAPH_LEVEL_SCRIPTS
     NICE = -10
 
     def _popen(self, name: str, argv: list[str], nice: bool = True):
@@ -692,8 +694,14 @@ class Graph:
         return self._popen(name, [sys.executable, "-m", mod, "--ros-args", "--params-file",
                                   str(self.params_file), *ros_args])
 
+    #: scripts that run at the graph's level: the listener, and the command injector, which
+    #: takes the controller's place and must answer within the plant's command timeout as it
+    #: does (at the normal level, on a loaded 2-core machine, its answers come too late)
+    GRAPH_LEVEL_SCRIPTS = ("listener", "inject_cmd")
+
     def script(self, name: str, *args: str):
-        return self._popen(name, [sys.executable, __file__, *args], nice=(name == "listener"))
+        return self._popen(name, [sys.executable, __file__, *args],
+                           nice=(name in self.GRAPH_LEVEL_SCRIPTS))
 
     def proc(self, name: str):
         return self.procs[name][-1]

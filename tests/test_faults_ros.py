@@ -43,7 +43,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from inject import CMD_BURST_U, CMD_VALUES, BagStates, Graph  # noqa: E402
 
 from seat_sim.interfaces import (APPLIED_CONFLICT, APPLIED_FRESH, APPLIED_HELD,  # noqa: E402
-                                 APPLIED_PASSIVE, APPLIED_REFUSED)
+                                 APPLIED_PASSIVE, APPLIED_REFUSED, RECORDED_TOPICS, TOPICS)
 from seat_sim.params import TABLE1  # noqa: E402
 from seatstack.launch.graph import RunOptions  # noqa: E402
 from seatstack.soak import (ActuatorModel, applied_commands, passive_trips,  # noqa: E402
@@ -64,8 +64,19 @@ APPLYING = (APPLIED_FRESH, APPLIED_HELD, APPLIED_REFUSED)
 #: count on /diagnostics before a phase that follows a restart goes on: "control resumed"
 #: is then something the fixture saw, not a hope about the scheduling
 RESUMED_STEPS = 50
+#: the topics the tests below read from the recorder's bag: the plant's state, record and
+#: tyre force, the commands, the diagnostics and the monitor's metrics, and the seat IMU (the
+#: plant steps once two readers matched it, the monitor and the recorder). The floor IMU,
+#: stroke and weighted-acceleration topics (1 kHz each) are left out: nothing here reads
+#: them, and they would make the bag that the tests rebuild and read twice half again larger
+FAULT_BAG_TOPICS = [f"/{t}:{ty}" if not t.startswith("/") else f"{t}:{ty}"
+                    for t, ty in RECORDED_TOPICS.items()
+                    if t in (TOPICS.road, TOPICS.imu, TOPICS.state, TOPICS.command,
+                             TOPICS.applied, TOPICS.tyre, TOPICS.diagnostics, TOPICS.aw_rms,
+                             TOPICS.vdv, TOPICS.running_rms)]
 #: the unbounded drive of the hand-started graphs (stopped by the test)
-UNBOUNDED = {"seat_sim": {"duration_s": 0.0}, "road_profile": {"duration_s": 0.0}}
+UNBOUNDED = {"seat_sim": {"duration_s": 0.0}, "road_profile": {"duration_s": 0.0},
+             "recorder": {"topics": FAULT_BAG_TOPICS}}
 
 
 def _now() -> int:
