@@ -7,8 +7,9 @@ every 10 ms) in the other. All traffic stays on the veth pair: each namespace ha
 loopback and its end of the pair (multicast routed onto it). Everything is removed in the
 fixture's finalizer, also when a test fails.
 
-* default ``seatstack run`` (localhost only): the outsider sees nothing and commands nothing,
-  with multicast discovery and also when it knows the graph's address (ROS_STATIC_PEERS);
+* default ``seatstack run`` (localhost only): two outsiders at once, one with multicast
+  discovery and one that knows the graph's address (ROS_STATIC_PEERS), see nothing and
+  command nothing;
 * ``seatstack run --network --domain-id N``: it sees the graph, reads the plant's state, and
   its commands reach the plant, which detects a second command publisher and goes passive.
 """
@@ -89,7 +90,15 @@ def netns():
         assert g not in _ip("netns", "list", check=False).stdout
 
 
-def _case(netns: dict, run_dir: Path, run_args: list[str], outsider_env: dict) -> dict:
+#: the drive [s] and how long each outsider listens and publishes [s] (it starts once the
+#: plant is ready, so it ends inside the drive)
+DRIVE_S, OUTSIDER_S = 9, 6
+
+
+def _case(netns: dict, run_dir: Path, run_args: list[str],
+          outsiders: dict[str, dict]) -> dict[str, dict]:
+    """One drive in the graph's namespace with the outsiders ``{name: extra env}`` beside
+    it, at once, in theirs. Returns per outsider what it saw and what the plant did."""
     env = dict(os.environ)
     # the launcher picks the Fast DDS profile from --network (conftest sets the localhost
     # one for the nodes tests start by hand; a user's own profile would win)
@@ -97,9 +106,10 @@ def _case(netns: dict, run_dir: Path, run_args: list[str], outsider_env: dict) -
     launcher = subprocess.Popen(
         ["ip", "netns", "exec", netns["graph"], "nice", "-n", "-10", sys.executable, "-m",
          "seatstack.cli", "run", "--quiet", "--no-offline", "--bag", str(run_dir),
-         "--duration", "12", *run_args],
+         "--duration", str(DRIVE_S), *run_args],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
         start_new_session=True)
+    outs: dict[str, Path] = {}
     try:
         log = run_dir / "logs" / "seat_sim.log"
         deadline = time.monotonic() + 120
@@ -107,12 +117,18 @@ def _case(netns: dict, run_dir: Path, run_args: list[str], outsider_env: dict) -
             assert launcher.poll() is None, launcher.communicate()[1]
             assert time.monotonic() < deadline, "the graph did not start"
             time.sleep(0.2)
-        out = run_dir.parent / f"{run_dir.name}_outsider.json"
-        oenv = dict(env, ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET", **outsider_env)
-        oenv.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
-        subprocess.run(["ip", "netns", "exec", netns["outsider"], sys.executable, INJECT,
-                        "outsider", "--out", str(out), "--seconds", "10"], env=oenv,
-                       check=True, timeout=120, capture_output=True)
+        procs = []
+        for name, extra in outsiders.items():
+            outs[name] = run_dir.parent / f"{run_dir.name}_{name}_outsider.json"
+            oenv = dict(env, ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET", **extra)
+            oenv.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
+            procs.append(subprocess.Popen(
+                ["ip", "netns", "exec", netns["outsider"], sys.executable, INJECT,
+                 "outsider", "--out", str(outs[name]), "--seconds", str(OUTSIDER_S)],
+                env=oenv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+        for p in procs:
+            _out, err = p.communicate(timeout=120)
+            assert p.returncode == 0, err
         _stdout, stderr = launcher.communicate(timeout=180)
     finally:
         if launcher.poll() is None:
@@ -125,8 +141,10 @@ def _case(netns: dict, run_dir: Path, run_args: list[str], outsider_env: dict) -
     errors = [st["message"] for _t, st in run.diagnostics
               if st["name"].endswith("seat_sim") and st["level"] == 2
               and "publishers on" in st["message"]]
-    return {"outsider": json.loads(out.read_text()), "sim": sim, "conflicts": errors,
-            "outsider_cmds": int((np.abs(run.u - OUTSIDER_U) < 1e-12).sum())}
+    common = {"sim": sim, "conflicts": errors,
+              "outsider_cmds": int((np.abs(run.u - OUTSIDER_U) < 1e-12).sum())}
+    return {name: {"outsider": json.loads(path.read_text()), **common}
+            for name, path in outs.items()}
 
 
 @pytest.fixture(scope="module")
@@ -134,11 +152,11 @@ def cases(netns, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("netns")
     domain = os.environ["ROS_DOMAIN_ID"]
     peers = {"ROS_STATIC_PEERS": netns["graph_ip"]}
-    return {
-        "default": _case(netns, tmp / "default", [], {}),
-        "default_peers": _case(netns, tmp / "default_peers", [], peers),
-        "network": _case(netns, tmp / "network", ["--network", "--domain-id", domain], {}),
-    }
+    # one default drive for both outsiders (multicast discovery, and the graph's address
+    # given): neither may see or command it; then a --network drive
+    return {**_case(netns, tmp / "default", [], {"default": {}, "default_peers": peers}),
+            **_case(netns, tmp / "network", ["--network", "--domain-id", domain],
+                    {"network": {}})}
 
 
 @pytest.mark.parametrize("name", ["default", "default_peers"])
