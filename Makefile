@@ -22,9 +22,11 @@ venv: $(STAMP)
 run: $(STAMP)
 	$(VENV)/bin/seatstack run
 
-## make test: the whole suite (unit + real-process ROS 2 integration tests); what .ci/run calls
+## make test: the whole suite (unit + real-process ROS 2 integration tests); what .ci/run calls.
+## Two pytest-xdist workers: the files with graph tests one after another on one, the rest
+## beside them on the other (tests/conftest.py); `pytest` alone runs it all serially
 test: $(STAMP)
-	$(PY) -m pytest --durations=15
+	$(PY) -m pytest -n 2 --dist loadgroup --durations=15
 
 ## make check: the unit tier, under a minute: no test marked ros (node processes, DDS) or
 ## slow (CLI subprocesses, colcon, the study); an unmarked test that starts a process fails

@@ -1,8 +1,9 @@
 """Test-wide setup.
 
-Every test run gets its own ROS 2 domain (ROS_DOMAIN_ID derived from the pid, in 1..100),
-localhost-only discovery and the graph's Fast DDS profile, set in this process's environment before rclpy is imported, so
-every child process inherits it. Use the ``procs`` fixture to start node processes: each gets
+Every test run gets its own ROS 2 domain (ROS_DOMAIN_ID derived from the pid, in 1..100;
+each pytest-xdist worker its own), localhost-only discovery and the graph's Fast DDS profile,
+set in this process's environment before rclpy is imported, so every child process inherits
+it. Use the ``procs`` fixture to start node processes: each gets
 its own process group and is killed at teardown, so no process outlives a test.
 
 Tiers (docs/testing.md): a test that starts any child process (node, CLI, colcon, emulator,
@@ -27,7 +28,12 @@ from collections.abc import Callable
 
 import pytest
 
-_DOMAIN = 1 + (os.getpid() * 7 + random.randrange(1000)) % 100
+#: the run's first domain, drawn once by the pytest process that starts the run and inherited
+#: by its pytest-xdist workers, which take one domain each from it: gw0 the first, gw1 the next
+_BASE = os.environ.setdefault("SEATSTACK_TEST_DOMAIN_BASE",
+                              str(1 + (os.getpid() * 7 + random.randrange(1000)) % 100))
+_WORKER = os.environ.get("PYTEST_XDIST_WORKER", "")
+_DOMAIN = 1 + (int(_BASE) - 1 + (int(_WORKER[2:]) if _WORKER[2:].isdigit() else 0)) % 100
 os.environ["ROS_DOMAIN_ID"] = str(_DOMAIN)
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
@@ -189,6 +195,60 @@ class ProcessGuard:
 
 def pytest_configure(config: pytest.Config) -> None:
     config.pluginmanager.register(ProcessGuard(), "seatstack_process_guard")
+
+
+#: pytest-xdist groups (make test: ``-n 2 --dist loadgroup``). The real-time line: the files
+#: whose graphs run on the wall clock (faults, soak, network namespaces, launcher death, the
+#: graph's real-time drives, the recorder, bench), one after another on one worker, as in a
+#: serial run, at the normal priority.
+REALTIME_GROUP = "ros-realtime"
+#: The lockstep line: files whose graphs run in lockstep (simulated time: what they compute
+#: does not depend on the scheduling) or in the test process, one after another on the other
+#: worker, beside the real-time line, with the files without graphs. That worker runs at nice
+#: ``BESIDE_NICE`` and its graphs with ``--no-rt``, so it takes only what the real-time line
+#: leaves of the two cores.
+LOCKSTEP_GROUP = "ros-lockstep"
+LOCKSTEP_FILES = ("tests/test_analyze.py", "tests/test_bag_play_ros.py",
+                  "tests/test_estimator_ros.py", "tests/test_swap_ros.py",
+                  "tests/test_controller_node_ros.py", "tests/test_layers.py",
+                  "tests/test_colcon.py", "tests/test_tiers.py", "tests/test_bad_inputs.py")
+BESIDE_NICE = 10
+
+
+def _file_of(item: pytest.Item) -> str:
+    return item.nodeid.split("::")[0]
+
+
+def _group_of(item: pytest.Item) -> str:
+    mark = item.get_closest_marker("xdist_group")
+    return mark.args[0] if mark and mark.args else ""
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """The xdist groups above; a file without ``ros`` tests is a group of its own (a file
+    stays whole, so its module fixtures run once). Without xdist, nothing changes."""
+    ros_files = {_file_of(i) for i in items if i.get_closest_marker("ros")}
+    for item in items:
+        f = _file_of(item)
+        group = (LOCKSTEP_GROUP if f in LOCKSTEP_FILES else
+                 REALTIME_GROUP if f in ros_files else f)
+        item.add_marker(pytest.mark.xdist_group(group))
+
+
+@pytest.fixture(autouse=True)
+def _priority_of_the_line(request):
+    """Under xdist, the real-time line's worker (and every process it starts) runs at the
+    normal priority, any other at nice BESIDE_NICE. A serial run is left as it is."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        yield
+        return
+    want = 0 if _group_of(request.node) == REALTIME_GROUP else BESIDE_NICE
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, want)
+    except PermissionError:               # not root: a nice value can only go up
+        pass
+    yield
 
 
 @pytest.fixture

@@ -145,7 +145,7 @@ def recorded_run(tmp_path_factory) -> Path:
     run_dir = tmp_path_factory.mktemp("analyze") / "run"
     proc = subprocess.run(
         [sys.executable, "-m", "seatstack.cli", "run", "--duration", "3", "--bag",
-         str(run_dir), "--quiet", "--no-offline", "--lockstep"],
+         str(run_dir), "--quiet", "--no-offline", "--lockstep", "--no-rt"],
         capture_output=True, text=True, timeout=300)   # inherits the isolated domain
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return run_dir

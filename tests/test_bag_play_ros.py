@@ -30,7 +30,7 @@ def test_play_into_a_fresh_monitor_reproduces_the_live_metrics(tmp_path, procs):
     # catch up), so its figure is the whole drive's, whatever the load; and the player lets
     # the fresh monitor catch up too
     p = subprocess.run([*SEATSTACK, "run", "--quiet", "--no-offline", "--bag", str(run),
-                        "--duration", "6", "--road", "C", "--speed", "60", "--lockstep"],
+                        "--duration", "6", "--road", "C", "--speed", "60", "--lockstep", "--no-rt"],
                        capture_output=True, text=True, timeout=400)
     assert p.returncode == 0, p.stderr
     live = _last_float(run / "graph", "/comfort/aw_rms")

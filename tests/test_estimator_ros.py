@@ -52,7 +52,7 @@ def kalman_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("kalman")
     run = tmp / "run"
     p = subprocess.run([sys.executable, "-m", "seatstack.cli", "run", "--quiet",
-                        "--estimator", "kalman", "--lockstep",
+                        "--estimator", "kalman", "--lockstep", "--no-rt",
                         "--bag", str(run), "--road", SCENARIO["road"], "--speed",
                         str(SCENARIO["speed_kmh"]), "--seed", str(SCENARIO["seed"]),
                         "--duration", str(SCENARIO["duration_s"])],

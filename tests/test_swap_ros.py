@@ -32,7 +32,7 @@ def both(tmp_path_factory):
     for plant in ("sim", "driver"):
         d = tmp_path_factory.mktemp(plant) / "run"
         p = subprocess.run([*SEATSTACK, "run", "--quiet", "--no-offline", "--plant", plant,
-                            "--lockstep", "--bag", str(d), "--road", "C", "--speed", "80",
+                            "--lockstep", "--no-rt", "--bag", str(d), "--road", "C", "--speed", "80",
                             "--seed", "2", "--duration", str(DRIVE_S)],
                            capture_output=True, text=True, timeout=600)
         assert p.returncode == 0, f"{plant}: {p.stdout[-1500:]} {p.stderr[-1500:]}"
