@@ -367,8 +367,8 @@ def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None
     rclpy.init(args=args if args is not None else sys.argv,
                signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
-    signal.signal(signal.SIGTERM, lambda *_: _raise_interrupt())
-    signal.signal(signal.SIGINT, lambda *_: _raise_interrupt())
+    signal.signal(signal.SIGTERM, lambda *_: _request_stop())
+    signal.signal(signal.SIGINT, lambda *_: _request_stop())
     code = 0
     try:
         try:
@@ -392,7 +392,8 @@ def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None
         if all(getattr(n, "cfg", {}).get("freeze_gc", False) for n in nodes):
             gc.freeze()   # start-up objects leave the collector's generations (no scans)
         # spin until shutdown, or until a node says it is finished (e.g. end of drive)
-        while rclpy.ok() and not any(getattr(n, "finished", False) for n in nodes):
+        while rclpy.ok() and not _STOP.is_set() \
+                and not any(getattr(n, "finished", False) for n in nodes):
             executor.spin_once(timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -421,11 +422,20 @@ def _exit_after(seconds: float, code: int) -> None:
     signal.alarm(int(seconds) + 3)
 
 
-def _raise_interrupt():
-    # the first SIGINT/SIGTERM starts the clean shutdown; later ones (a second Ctrl-C, the
-    # parent-death SIGTERM, which the kernel may repeat as the launcher's threads die) must
-    # not cut on_shutdown short: the bags' close, the driver's passive command, the flushes
+#: set by the first SIGINT/SIGTERM; the spin loop of :func:`run_nodes` ends at its next turn
+_STOP = threading.Event()
+
+
+def _request_stop():
+    # The first SIGINT/SIGTERM starts the clean shutdown. It sets a flag that the spin loop
+    # reads (within its 50 ms turn) instead of raising KeyboardInterrupt from the handler: an
+    # exception raised wherever the main thread happens to be can land inside rclpy's C++
+    # conversion of a message it is taking, which then fails with pybind11's RuntimeError
+    # "Unable to convert call argument" instead (seen: the plant exited 1 on a SIGINT).
+    # Later signals (a second Ctrl-C, the parent-death SIGTERM, which the kernel may repeat as
+    # the launcher's threads die) must not cut on_shutdown short: the bags' close, the
+    # driver's passive command, the flushes.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     _exit_after(30.0, 1)      # a shutdown that hangs still ends, launcher or not
-    raise KeyboardInterrupt
+    _STOP.set()
