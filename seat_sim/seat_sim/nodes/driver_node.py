@@ -25,7 +25,8 @@ u = 0 when command frames stop, whatever happens to this node. See docs/hardware
 answers. The node then publishes /clock (the stamp of each sample, for the nodes on
 ``use_sim_time``), waits every 250 samples for its reliable readers to catch up (so a slow
 recorder loses nothing), and does not count the device's silence as a lost link while an
-answer from this host is outstanding (the device is waiting on it).
+answer from this host is outstanding (the device is waiting on it), nor, once it has the
+answer, for the first 5 s (a loaded machine may not let it step sooner).
 """
 from __future__ import annotations
 
@@ -115,6 +116,7 @@ DRIVER_PARAMS = (
 _LAT_RING = 1 << 14
 _HEARTBEAT_S = 0.1
 _LOCKSTEP_FLUSH_S = 20.0  # lockstep: longest wait for the readers to catch up [s]
+_LOCKSTEP_LINK_S = 5.0    # lockstep: device silence after an answer that is a lost link [s]
 _RESTART_BACK = 1000     # a sample counter this far back: the device restarted
 _NAN3 = [math.nan, math.nan, math.nan]
 _OK_FRAME, _BAD_FRAME, _LOST_FRAME, _LATE_FRAME = 0, 1, 2, 3
@@ -539,10 +541,16 @@ class DriverNode(Node):
         if self._k >= 0:
             age = now - self.last_meas
             # lockstep: while the answer to the newest sample is outstanding, the device is
-            # waiting on this host; its silence is not a lost link
-            waiting = self.pub_clock is not None and self._last_ref < self._k \
-                and not self.stale
-            if age > self.cfg["link_timeout_s"] and not waiting:
+            # waiting on this host, so its silence is not a lost link; once it has the
+            # answer, it steps on when the machine lets it, which on a loaded machine can take
+            # longer than the real-time link timeout: the link counts as lost only after
+            # _LOCKSTEP_LINK_S (a passive command sent earlier would reach the device as the
+            # answer to its next sample)
+            lockstep = self.pub_clock is not None
+            waiting = lockstep and self._last_ref < self._k and not self.stale
+            limit = max(self.cfg["link_timeout_s"], _LOCKSTEP_LINK_S) if lockstep \
+                else self.cfg["link_timeout_s"]
+            if age > limit and not waiting:
                 if not self.link_lost:
                     self.link_lost = True
                     self.c["link_lost_events"] += 1

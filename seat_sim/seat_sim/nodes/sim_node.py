@@ -68,7 +68,7 @@ SIM_PARAMS = PLANT_PARAMS + (
     ParamSpec("lockstep", False,
               "simulated time: publish /clock and step k -> k+1 as soon as the command "
               "answering state k has arrived, not on the wall clock (seatstack run --lockstep)"),
-    ParamSpec("lockstep_wait_s", 2.0,
+    ParamSpec("lockstep_wait_s", 10.0,
               "lockstep: wall-clock time to wait for an answer before stepping on without it "
               "(the command timeout then runs in simulated time)", "s", lo=0.001, hi=60.0),
     ParamSpec("min_subscribers", 1,
