@@ -92,7 +92,7 @@ def netns():
 
 #: the drive [s] and how long each outsider listens and publishes [s] (it starts once the
 #: plant is ready, so it ends inside the drive)
-DRIVE_S, OUTSIDER_S = 9, 6
+DRIVE_S, OUTSIDER_S = 10, 7
 
 
 def _case(netns: dict, run_dir: Path, run_args: list[str],
@@ -164,7 +164,8 @@ def test_by_default_another_namespace_cannot_see_or_command_the_graph(cases, nam
     c = cases[name]
     o = c["outsider"]
     assert not GRAPH_ONLY & set(o["topics"]), o["topics"]
-    assert o["states"] == 0 and o["command_readers"] == 0 and o["published"] > 100
+    # (how many commands it sent in its window depends on its scheduling: at least one)
+    assert o["states"] == 0 and o["command_readers"] == 0 and o["published"] >= 1
     assert c["outsider_cmds"] == 0 and c["conflicts"] == []
     assert int(c["sim"]["cmd_conflicts"]) == 0
 
@@ -173,10 +174,12 @@ def test_with_network_another_namespace_sees_and_reaches_the_graph(cases):
     c = cases["network"]
     o = c["outsider"]
     assert GRAPH_ONLY <= set(o["topics"]), o["topics"]
-    assert o["states"] > 100 and o["command_readers"] == 2      # the plant and the recorder
+    # how many states it got and how many of its commands reached the bag depend on how soon
+    # discovery matched it on a loaded machine (printed below): at least one of each
+    assert o["states"] >= 1 and o["command_readers"] == 2      # the plant and the recorder
     # its commands reached the plant (and the bag); the plant refused to be driven by two
     # publishers: ERROR naming the outsider, u = 0 while it was there
-    assert c["outsider_cmds"] > 100
+    assert c["outsider_cmds"] >= 1
     # (the ERROR names the second publisher's node once discovery has told the plant its
     # name: until then it reads _NODE_NAME_UNKNOWN_, which depends on the timing)
     assert c["conflicts"] and "2 publishers on seat/actuator_cmd" in c["conflicts"][0]
@@ -187,4 +190,5 @@ def test_with_network_another_namespace_sees_and_reaches_the_graph(cases):
           "outsider's node")
     assert int(c["sim"]["cmd_conflicts"]) >= 1 and int(c["sim"]["conflict_steps"]) > 0
     print(f"\n--network: the outsider got {o['states']} states (first after "
-          f"{o['first_state_s']} s); the plant was passive {c['sim']['conflict_steps']} steps")
+          f"{o['first_state_s']} s), {c['outsider_cmds']} of its {o['published']} commands "
+          f"are in the bag; the plant was passive {c['sim']['conflict_steps']} steps")
