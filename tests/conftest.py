@@ -202,6 +202,10 @@ def pytest_configure(config: pytest.Config) -> None:
 #: graph's real-time drives, the recorder, bench), one after another on one worker, as in a
 #: serial run, at the normal priority.
 REALTIME_GROUP = "ros-realtime"
+#: files without ``ros`` tests whose processes run on the wall clock too, in the same line:
+#: the hardware emulator's real-time drive against a host in the test process (its watchdog
+#: trips when the host is descheduled for 50 ms, which nice 10 beside a graph can do)
+REALTIME_FILES = ("tests/test_hardware_protocol.py",)
 #: The lockstep line: files whose graphs run in lockstep (simulated time: what they compute
 #: does not depend on the scheduling) or in the test process, one after another on the other
 #: worker, beside the real-time line, with the files without graphs. That worker runs at nice
@@ -232,7 +236,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         f = _file_of(item)
         group = (LOCKSTEP_GROUP if f in LOCKSTEP_FILES else
-                 REALTIME_GROUP if f in ros_files else f)
+                 REALTIME_GROUP if f in ros_files or f in REALTIME_FILES else f)
         item.add_marker(pytest.mark.xdist_group(group))
 
 
