@@ -124,7 +124,8 @@ def check_unknown_overrides(node: Node, specs: Iterable[ParamSpec]) -> None:
 
     rclpy silently ignores undeclared overrides; a typo must not run the defaults. This reads
     the node's override table (``Node._parameter_overrides``, an rclpy internal kept behind
-    this one function; tests/test_node_params.py fails loudly if it changes).
+    this one function; tests/test_layers.py::test_unknown_override_seam_matches_rclpy fails
+    loudly if it changes).
     """
     declared = {s.name for s in specs} | {"use_sim_time", "start_type_description_service"}
     overrides = getattr(node, "_parameter_overrides", None)

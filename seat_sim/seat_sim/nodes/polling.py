@@ -2,10 +2,11 @@
 
 The simulator's 1 kHz loop thread takes its commands directly at each deadline: no executor
 spin, no callback dispatch and no GIL hand-over between two threads per message. This uses
-two rclpy internals, kept behind this one seam (tests/test_polling_seam.py fails loudly if
-rclpy changes them): ``Node._subscriptions`` (removing the subscription from it hides it
-from executors) and ``Subscription.handle.take_message`` (returns ``(msg, info)`` with the
-rmw ``source_timestamp`` and ``received_timestamp`` in ns, or None).
+two rclpy internals, kept behind this one seam (``test_polling_seam_matches_rclpy`` in
+tests/test_layers.py fails loudly if rclpy changes them): ``Node._subscriptions`` (removing
+the subscription from it hides it from executors) and ``Subscription.handle.take_message``
+(returns ``(msg, info)`` with the rmw ``source_timestamp`` and ``received_timestamp`` in ns,
+or None).
 """
 from __future__ import annotations
 
