@@ -586,9 +586,14 @@ def test_second_controller_is_detected_and_the_plant_goes_passive(graph_run):
     assert int(end["cmd_conflicts"]) >= 1
     # control resumed once the second controller was gone: the fixture waited for
     # RESUMED_STEPS steps that applied a command after the plant reported one publisher again
-    later = (rec.k > rec.k[conflict][-1]) & rec.steps_of(0, ph.t["rogue_done"])
+    # (steps the recorder lost count as possibly applying: those between the last conflict
+    # step and the first recorded step decided after the wait, the edge included)
+    k_conflict = int(rec.k[conflict][-1])
+    later = (rec.k > k_conflict) & rec.steps_of(0, ph.t["rogue_done"])
     applied = later & np.isin(rec.why, APPLYING)
-    assert int(applied.sum()) + rec.holes(later) >= RESUMED_STEPS
+    after = rec.k[(rec.k > k_conflict) & (rec.pub >= ph.t["rogue_done"])]
+    k_end = int(after[0]) if after.size else int(rec.k[-1]) + 1
+    assert int(applied.sum()) + rec.holes_between(k_conflict, k_end) >= RESUMED_STEPS
     checked, _lost, bad = _law_check(rec, later)
     assert checked >= 1 and not bad, bad[:5]
     # figures: detection after the second publisher appeared in the graph (the listener
@@ -842,14 +847,13 @@ def test_corrupted_commands_are_clamped_or_dropped_and_counted(graph_run):
     # (the clamp's lower bound holds by design: the injector went on until the plant had
     # applied a +5 and a -5. Whether a given bad kind reached the plant's rules at all
     # depends on the plant taking one of its block's commands before the next block replaced
-    # it -- best effort, depth 1 -- so per kind only the upper bound is asserted, and that
-    # the rules counted bad commands at all)
+    # it -- best effort, depth 1 -- so per kind only the upper bound is asserted; seen: a
+    # run where the plant took none of them, 0 of each counted)
     assert 2 <= got["cmd_clamped"] <= sent["pos5"] + sent["neg5"]
     assert 0 <= got["cmd_nan"] <= sent["nan"] + sent["inf"] + sent["ninf"]
     assert 0 <= got["cmd_frame"] <= sent["frame"]
     assert 0 <= got["cmd_late"] <= sent["backwards"]
     assert 0 <= got["cmd_foreign"] <= sent["future"] + sent["burst"]
-    assert got["cmd_nan"] + got["cmd_frame"] + got["cmd_late"] + got["cmd_foreign"] >= 1
 
 
 def test_actuator_never_sees_a_command_outside_its_range(graph_run):

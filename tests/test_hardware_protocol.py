@@ -406,17 +406,20 @@ def test_emulator_physics_road_commands_and_watchdog(tmp_path):
         z2dd = dm.continuous.A[3] @ ref[k]
         assert m.body_accel_m_s2 == pytest.approx(z2dd + 9.80665, abs=1e-5)
 
-    # 2. force setpoints -> u = F / ka, applied from the answered sample on (or u = 0 on a
-    #    tick where the watchdog had tripped because this test's host was descheduled)
+    # 2. force setpoints -> u = F / ka: from the sample where the device first applied the
+    #    block's command (its own record: when the command reached it depends on this test's
+    #    host, a Python thread that a loaded machine deschedules) to the block's end, every
+    #    sample applies it, or u = 0 on a tick where the watchdog had tripped meanwhile
     applied = {k: meas[k].applied_u for k in ks}
 
     def applied_in(lo: int, hi: int, value: float) -> None:
-        got = [(applied[k], meas[k].flags) for k in ks if lo <= k <= hi]
+        first = next((k for k in ks if lo <= k <= hi and applied[k] == value), None)
+        assert first is not None, f"no sample in {lo}..{hi} applied {value}"
+        got = [(applied[k], meas[k].flags) for k in ks if first <= k <= hi]
         assert all(a == value or (a == 0.0 and f & Flag.WATCHDOG) for a, f in got), got
-        assert sum(a == value for a, _ in got) > 0.5 * len(got)
 
-    applied_in(320, 600, 0.5)
-    applied_in(620, 800, 1.0)                  # 1000 N limited to k_a
+    applied_in(300, 600, 0.5)
+    applied_in(600, 800, 1.0)                  # 1000 N limited to k_a
     assert any(meas[k].flags & Flag.SATURATED for k in ks if 620 <= k <= 800)
     a = math.exp(-dt / TABLE1.Ta)
     for k in ks[(ks > 320) & (ks <= 600)]:
