@@ -151,7 +151,12 @@ def test_commands_are_in_range_and_stamped_from_states(drives, name):
     if name == "passive":
         assert np.all(run.u == 0.0) and np.all(run.applied_u == 0.0)
     else:
-        assert np.max(np.abs(run.applied_u)) > 0.05
+        # the controller drove the seat: its answers to the road-excited states (in real
+        # time how many of them the plant applied depends on the scheduling: seen, a starved
+        # drive whose applied commands never exceeded 0.033; in lockstep it applied them all)
+        assert np.max(np.abs(run.u)) > 0.05
+        if name == "lockstep":
+            assert np.max(np.abs(run.applied_u)) > 0.05
 
 
 @pytest.mark.parametrize("name", ALL)
