@@ -790,10 +790,14 @@ def test_corrupted_states_are_never_answered_into_the_plant(graph_run):
     window = rec.steps_of(ph.t["state_start"], ph.t["state_end"])
     in_window, _l, _b = _law_check(rec, window)
     # (the plant applies a command whenever one arrives within its command timeout; over
-    # the seconds of the injection that happened, or the graph was not controlling at all)
-    assert in_window >= 1, "the plant applied no command during the injection"
+    # the seconds of the injection that happened, or the graph was not controlling at all.
+    # Counted from the record itself: whether the recorder kept the states those commands
+    # answered, so that the law can be checked on them, depends on it keeping up)
+    applied_in_window = int(np.isin(rec.why[window], APPLYING).sum())
+    assert applied_in_window >= 1, "the plant applied no command during the injection"
     print(f"\ncorrupted states: {checked} applied commands checked ({in_window} during the "
-          f"injection), {lost} whose state the recorder lost")
+          f"injection, of {applied_in_window} applied then), {lost} whose state the "
+          "recorder lost")
 
 
 def test_corrupted_commands_are_clamped_or_dropped_and_counted(graph_run):
