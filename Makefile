@@ -4,8 +4,8 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
-PKGS   := road_profile seat_sim seat_control ros2_ws/src/seatstack .
-SETUPS := road_profile/setup.py seat_sim/setup.py seat_control/setup.py ros2_ws/src/seatstack/setup.py pyproject.toml
+PKGS   := seat_common seat_sim road_profile seat_control seat_hardware ros2_ws/src/seatstack .
+SETUPS := seat_common/setup.py seat_hardware/setup.py road_profile/setup.py seat_sim/setup.py seat_control/setup.py ros2_ws/src/seatstack/setup.py pyproject.toml
 
 .PHONY: run test check study bench venv clean
 

@@ -31,7 +31,7 @@ def _write_bag(bag_dir: Path, n: int, graph: bool, compression: str | None) -> N
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import Imu, JointState
 
-    from seatstack.bag import BagWriter
+    from seat_common.bag import BagWriter
     rng = np.random.default_rng(1)
     acc = 9.80665 + rng.normal(0.0, 0.5, n)
     t0 = 1_700_000_000_000_000_000
@@ -84,7 +84,7 @@ def _rclpy_imu(bag: Path, limit: int) -> tuple[int, float]:
     from sensor_msgs.msg import Imu
 
     from seat_control.comfort import evaluate
-    from seatstack.bag import BagReader
+    from seat_common.bag import BagReader
     acc = []
     for i, m in enumerate(BagReader(bag).messages(["/seat/imu"])):
         if i >= limit:

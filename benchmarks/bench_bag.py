@@ -88,7 +88,7 @@ def percentiles(values_us: np.ndarray) -> str:
 
 
 def bench_recorder(levels: list[int], seconds: float, reliability: str, work: Path) -> int:
-    from seatstack.bag import BagReader
+    from seat_common.bag import BagReader
 
     script = work / "publisher.py"
     script.write_text(PUBLISHER)
@@ -130,7 +130,7 @@ def bench_writer(work: Path, n: int) -> tuple[Path, float]:
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import Imu
 
-    from seatstack.bag import BagWriter
+    from seat_common.bag import BagWriter
 
     data = serialize_message(Imu())
     print(f"\n== BagWriter.write, {n} Imu messages ({len(data)} B each) ==")
@@ -158,7 +158,7 @@ def bench_writer(work: Path, n: int) -> tuple[Path, float]:
 def bench_reader(bag_dir: Path) -> None:
     from rosbags.highlevel import AnyReader
 
-    from seatstack.bag import BagReader
+    from seat_common.bag import BagReader
 
     print(f"\n== reading {bag_dir.name} ==")
     reader = BagReader(bag_dir)

@@ -6,7 +6,7 @@ The recorder writes ~6000 messages/s (six 1 kHz topics). Per message, ``BagWrite
 costs ~14-24 us of CPU on the 2-core bench box (``mcap``'s ``Writer.add_message`` is ~15 us
 of it); ``BagWriter.write_many`` without its batch seam (message by message through
 ``McapFile.write``) saves the per-message checks; with it
-(:func:`seatstack.bag.writer.append_messages`: one packed record header per message, the
+(:func:`seat_common.bag.writer.append_messages`: one packed record header per message, the
 counters once per batch) it is ~4 us. The script first checks that the three give
 byte-identical files, then times them (best of 3). No test asserts on these timings.
 """
@@ -18,7 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from seatstack.bag import BagWriter
+from seat_common.bag import BagWriter
 
 
 def _batches(n: int, topics: int = 6, batch: int = 20):

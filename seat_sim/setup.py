@@ -16,7 +16,5 @@ setup(
     license="Apache-2.0",
     entry_points={"console_scripts": [
         "seat_sim_node = seat_sim.nodes.sim_node:main",
-        "seat_driver_node = seat_sim.nodes.driver_node:main",
-        "seat_emulator = seat_sim.hardware.emulator:main",
     ]},
 )

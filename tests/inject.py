@@ -452,7 +452,7 @@ class _AppliedWatch:
     """The plant's record (/seat/applied): sets ``hit`` once the plant has applied (fresh,
     held or refused-and-held) a command answering one of the ``watch`` stamps."""
 
-    APPLYING = (0.0, 1.0, 3.0)     # seat_sim.interfaces APPLIED_FRESH, _HELD, _REFUSED
+    APPLYING = (0.0, 1.0, 3.0)     # seat_common.interfaces APPLIED_FRESH, _HELD, _REFUSED
 
     def __init__(self, node):
         from geometry_msgs.msg import Vector3Stamped
@@ -493,7 +493,7 @@ def inject_cmd(args) -> int:
     rclpy, stop = _init()
     from geometry_msgs.msg import Vector3Stamped
     from sensor_msgs.msg import JointState
-    from seat_sim.nodes.polling import PolledSubscription, SubscriptionWaiter
+    from seat_common.polling import PolledSubscription, SubscriptionWaiter
     node = rclpy.create_node("fault_injector_cmd")
     sub = PolledSubscription(node, JointState, "seat/state", _qos(False, 1))
     pub = node.create_publisher(Vector3Stamped, "seat/actuator_cmd", _qos(True, 12000))
@@ -541,7 +541,7 @@ def inject_cmd(args) -> int:
             # until its reliable readers (the recorder) have acknowledged the burst, every
             # publish on this writer walks their unacknowledged changes (Fast DDS), and the
             # answers that follow would reach the plant too late to be applied
-            from seat_sim.nodes.common import flush_publishers
+            from seat_common.node import flush_publishers
             flush_publishers([pub], timeout_s=60.0)
             continue
         if kind not in values:
@@ -822,7 +822,7 @@ class Graph:
 class Record:
     """The plant's own record of one plant run: per recorded step k -> k+1 (k from the run's
     first state ``t0``), ``stamp`` (state k), ``pub`` (publish time), ``u`` applied, ``why``
-    (seat_sim.interfaces.APPLIED_*), ``age`` (k minus the state the command answered, -1
+    (seat_common.interfaces.APPLIED_*), ``age`` (k minus the state the command answered, -1
     none); and the run's recorded states ``state_k``, ``x`` (n, 7), ``state_pub``."""
 
     def __init__(self, **kw) -> None:
@@ -862,8 +862,8 @@ class BagStates:
         from rclpy.serialization import deserialize_message
         from sensor_msgs.msg import JointState
         from diagnostic_msgs.msg import DiagnosticArray
-        from seatstack.bag.reader import BagReader
-        from seat_sim.interfaces import CMD_NOTICE_PASSIVE
+        from seat_common.bag.reader import BagReader
+        from seat_common.interfaces import CMD_NOTICE_PASSIVE
         reader = BagReader(bag_dir)
         st, cm, ap, self.diagnostics = [], [], [], []
         self.topic_counts: dict[str, int] = {}

@@ -27,11 +27,11 @@ from std_msgs.msg import Float64
 
 from seat_control.comfort import StreamingComfort, evaluate, wk_magnitude_analog
 from seat_sim.params import GRAVITY_M_S2
-from seatstack.analysis.cdr import MAX_LAYOUTS
+from seat_common.cdr import MAX_LAYOUTS
 from seatstack.analysis.extract import load_run
 from seatstack.analysis.fastbag import read_topics
 from seatstack.analysis.metrics import comfort_result
-from seatstack.bag import BagReader, BagWriter
+from seat_common.bag import BagReader, BagWriter
 from seatstack.cli import main as cli_main
 
 T0 = 1_700_000_000_000_000_000  # ns since the epoch
@@ -243,7 +243,7 @@ def test_fast_reader_on_mcap_files_of_other_writers(tmp_path, layout):
     message indexes (a record scan), or with its defaults."""
     from mcap.writer import CompressionType, IndexType, Writer
 
-    from seatstack.bag.msgdefs import message_definition
+    from seat_common.bag.msgdefs import message_definition
     bag = tmp_path / "bag"
     bag.mkdir()
     kw = {"unchunked": {"use_chunking": False},
@@ -524,7 +524,7 @@ def test_foxglove_layout_plots_fields_of_the_contract():
     import importlib
     import re
 
-    from seat_sim.interfaces import RECORDED_TOPICS
+    from seat_common.interfaces import RECORDED_TOPICS
     root = Path(__file__).resolve().parents[1]
     layout = json.loads((root / "ros2_ws/src/seatstack/foxglove/seatstack_layout.json")
                         .read_text())

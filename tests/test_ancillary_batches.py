@@ -217,8 +217,8 @@ def test_bag_write_many_equals_write_one_by_one(tmp_path, split_s, chunk_bytes):
     time inside a batch, and splits, included."""
     import hashlib
 
-    from seatstack.bag import BagWriter
-    from seatstack.bag.writer import _batch_seam_ok
+    from seat_common.bag import BagWriter
+    from seat_common.bag.writer import _batch_seam_ok
     rng = np.random.default_rng(3)
     t0 = 1_797_000_000_000_000_000
     batches = []
@@ -266,7 +266,7 @@ def test_a_chunk_spans_less_than_chunk_duration_when_batches_go_back_in_time(tmp
     mcap's own reader."""
     from mcap.reader import make_reader
 
-    from seatstack.bag import BagWriter
+    from seat_common.bag import BagWriter
     t0 = 1_797_000_000_000_000_000
     w = BagWriter(tmp_path / "bag", fsync=False, chunk_duration_s=0.3)
     w.open()

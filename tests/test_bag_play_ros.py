@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from seatstack.bag.reader import BagReader
+from seat_common.bag.reader import BagReader
 
 pytestmark = pytest.mark.ros
 
@@ -52,7 +52,7 @@ def test_play_into_a_fresh_monitor_reproduces_the_live_metrics(tmp_path, procs):
 def test_play_refuses_a_missing_topic(tmp_path):
     from rclpy.serialization import serialize_message
     from std_msgs.msg import Float64
-    from seatstack.bag.writer import BagWriter
+    from seat_common.bag.writer import BagWriter
     w = BagWriter(tmp_path / "b")
     w.open()
     w.add_topic("/x", "std_msgs/msg/Float64")

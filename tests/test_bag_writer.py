@@ -1,4 +1,4 @@
-"""Unit tests of seatstack.bag: rosbag2 MCAP layout, metadata, schemas, splitting, crash
+"""Unit tests of seat_common.bag: rosbag2 MCAP layout, metadata, schemas, splitting, crash
 recovery and bad inputs. Messages are real ``rclpy.serialization`` CDR; the bags are read back
 by two independent readers (``rosbags`` and ``mcap`` + ``mcap_ros2``) and by ours."""
 from __future__ import annotations
@@ -25,12 +25,12 @@ from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import Imu
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from seatstack.bag import (BagReader, BagWriter, QosProfile, bag_info, format_info,
+from seat_common.bag import (BagReader, BagWriter, QosProfile, bag_info, format_info,
                            message_definition, offered_qos_yaml, read_metadata, recover,
                            type_description_hash)
-from seatstack.bag._mcapfile import finish_open_chunk
-from seatstack.bag.metadata import STATE_KEY
-from seatstack.bag.qos import INFINITE_NS, adapt_request_to_offers, parse_offered_qos
+from seat_common.bag._mcapfile import finish_open_chunk
+from seat_common.bag.metadata import STATE_KEY
+from seat_common.bag.qos import INFINITE_NS, adapt_request_to_offers, parse_offered_qos
 from seatstack.cli import main as cli_main
 from seatstack.errors import BagError
 

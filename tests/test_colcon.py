@@ -32,6 +32,8 @@ def built(tmp_path_factory):
     ("seat_control", "lqr_controller"),
     ("seat_control", "comfort_monitor"),
     ("road_profile", "road_profile_node"),
+    ("seat_hardware", "seat_driver_node"),
+    ("seat_hardware", "seat_emulator"),
     ("seatstack", "recorder"),
 ])
 @pytest.mark.slow

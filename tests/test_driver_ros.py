@@ -33,7 +33,7 @@ import numpy as np
 import pytest
 import yaml
 
-from seat_sim.interfaces import APPLIED_PASSIVE
+from seat_common.interfaces import APPLIED_PASSIVE
 from seat_sim.params import GRAVITY_M_S2, TABLE1
 from seatstack.analysis.extract import load_run
 
@@ -91,7 +91,7 @@ def _start_graph(procs, tmp: Path, pf: Path):
     out = {}
     for name, mod in (("recorder", "seatstack.nodes.recorder_node"),
                       ("controller", "seat_control.nodes.controller_node"),
-                      ("driver", "seat_sim.nodes.driver_node")):
+                      ("driver", "seat_hardware.nodes.driver_node")):
         out[name] = procs.python("-m", mod, *common, stdout=_log(tmp, name),
                                  stderr=subprocess.STDOUT)
     return out
@@ -127,7 +127,7 @@ def udp_drive(tmp_path_factory):
     procs = ProcessGroup()
     try:
         faults = [f"--fault={kind}:0.3:{t0}:{t1}" for kind, t0, t1 in PHASES]
-        emu = procs.python("-m", "seat_sim.hardware.emulator", "--port", "0",
+        emu = procs.python("-m", "seat_hardware.emulator", "--port", "0",
                            "--rate-hz", str(RATE_HZ), "--watchdog-ms", str(TIMEOUT_S * 1e3),
                            "--road-class", "C", "--seed", "1", "--speed", "60",
                            *faults, "--fault-seed", "2", stdout=_log(tmp, "emulator"),
@@ -327,7 +327,7 @@ def test_serial_pty_drive_without_plant_state(tmp_path, procs):
     and controller), so that the recorder keeps every sample by design: the driver lets its
     reliable readers catch up every 250 samples and at the end."""
     tty = tmp_path / "seat_tty"
-    emu = procs.python("-m", "seat_sim.hardware.emulator", "--transport", "pty",
+    emu = procs.python("-m", "seat_hardware.emulator", "--transport", "pty",
                        "--pty-link", str(tty), "--duration-s", "2.0", "--no-state",
                        "--lockstep", "--fault", "garbage:0.1",
                        stdout=_log(tmp_path, "emulator"), stderr=subprocess.STDOUT)
@@ -378,7 +378,7 @@ def test_serial_pty_drive_without_plant_state(tmp_path, procs):
     (["-p", "prot:=5"], "unknown parameter 'prot'"),
 ])
 def test_bad_driver_parameters_are_one_line_errors(procs, args, match):
-    p = procs.python("-m", "seat_sim.nodes.driver_node", "--ros-args", *args)
+    p = procs.python("-m", "seat_hardware.nodes.driver_node", "--ros-args", *args)
     assert p.wait(timeout=60) == 2
     err = p.stderr.read().strip().splitlines()
     assert len(err) == 1 and err[0].startswith("ERROR:") and match in err[0], err

@@ -84,7 +84,7 @@ def test_kalman_in_the_graph_controls_as_the_offline_filter(kalman_run):
     ref = _offline_kalman_drive()
     n = len(ref.accel)
     # every step applied the fresh answer (lockstep), and it is the offline filter's
-    from seat_sim.interfaces import APPLIED_FRESH
+    from seat_common.interfaces import APPLIED_FRESH
     assert np.all(d.applied_why == APPLIED_FRESH) and np.all(d.applied_age == 0)
     k = (d.applied_stamp_ns - d.state_stamp_ns[0]) // 1_000_000
     assert k.size > 0.9 * n and k.max() < n
@@ -123,7 +123,7 @@ def real_seat_run(tmp_path_factory):
     procs = ProcessGroup()
     try:
         # lockstep: the device steps once the answer to its sample arrived
-        emu = procs.python("-m", "seat_sim.hardware.emulator", "--port", "0", "--no-state",
+        emu = procs.python("-m", "seat_hardware.emulator", "--port", "0", "--no-state",
                            "--lockstep",
                            "--road-class", SCENARIO["road"], "--seed", str(SCENARIO["seed"]),
                            "--speed", str(SCENARIO["speed_kmh"]),
@@ -158,7 +158,7 @@ def test_a_real_seat_is_controlled_from_its_sensors_alone(real_seat_run):
     tmp, d = real_seat_run
     assert d.topics["/seat/stroke"] == "sensor_msgs/msg/JointState"
     assert np.all(np.isnan(d.x[:, [0, 2, 4]]))          # what a real seat cannot measure
-    from seat_sim.interfaces import APPLIED_FRESH
+    from seat_common.interfaces import APPLIED_FRESH
     with AnyReader([tmp / "graph"]) as ar:
         con = [c for c in ar.connections if c.topic == "/seat/stroke"]
         msgs = [deserialize_message(raw, JointState) for _c, _t, raw in ar.messages(connections=con)]

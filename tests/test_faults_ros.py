@@ -42,7 +42,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 from inject import CMD_BURST_U, CMD_VALUES, BagStates, Graph  # noqa: E402
 
-from seat_sim.interfaces import (APPLIED_CONFLICT, APPLIED_FRESH, APPLIED_HELD,  # noqa: E402
+from seat_common.interfaces import (APPLIED_CONFLICT, APPLIED_FRESH, APPLIED_HELD,  # noqa: E402
                                  APPLIED_PASSIVE, APPLIED_REFUSED, RECORDED_TOPICS, TOPICS)
 from seat_sim.params import TABLE1  # noqa: E402
 from seatstack.launch.graph import RunOptions  # noqa: E402
@@ -617,7 +617,7 @@ def test_monitor_sigkill_bag_recovers_and_a_restart_never_overwrites(graph_run):
     assert "rebuilt" in rec.stdout
     # the restarted monitor logged to comfort_1; comfort/ was not touched until recovery
     assert ph.data["comfort_after"] == ph.data["comfort_before"]
-    from seatstack.bag.reader import BagReader
+    from seat_common.bag.reader import BagReader
     old = BagReader(root / "comfort")
     new = BagReader(root / "comfort_1")          # closed cleanly by SIGINT: no recovery
     assert (root / "comfort_1" / "metadata.yaml").exists()
@@ -628,7 +628,7 @@ def test_monitor_sigkill_bag_recovers_and_a_restart_never_overwrites(graph_run):
     got: dict[str, int] = {}
     for m in old.messages():
         got[m.topic] = got.get(m.topic, 0) + 1
-    from seatstack.bag.reader import BagReader as R
+    from seat_common.bag.reader import BagReader as R
     pub: dict[str, int] = {}
     for m in R(root / "graph").messages():
         if m.topic.startswith("/comfort/") and m.log_time_ns < ph.t["mon_kill"]:
@@ -982,7 +982,7 @@ def test_sigint_to_the_launcher_stops_every_process_and_closes_the_bags(launcher
     # complete bags: metadata.yaml written at close, readable without recovery by our
     # reader and by rosbags
     from rosbags.highlevel import AnyReader
-    from seatstack.bag.reader import BagReader
+    from seat_common.bag.reader import BagReader
     for name in ("graph", "comfort"):
         bag_dir = r["run_dir"] / name
         assert (bag_dir / "metadata.yaml").exists(), name

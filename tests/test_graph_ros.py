@@ -56,7 +56,7 @@ def drives(tmp_path_factory):
 
 def _ages(run) -> np.ndarray:
     """Per step, the age of the command the plant applied (-1: u = 0), from its record."""
-    from seat_sim.interfaces import APPLIED_FRESH, APPLIED_HELD, APPLIED_REFUSED
+    from seat_common.interfaces import APPLIED_FRESH, APPLIED_HELD, APPLIED_REFUSED
     held = np.isin(run.applied_why, (APPLIED_FRESH, APPLIED_HELD, APPLIED_REFUSED))
     return np.where(held, run.applied_age, -1).astype(np.int64)
 
@@ -127,7 +127,7 @@ def test_topics_types_and_rates(drives, name):
 def test_commands_are_in_range_and_stamped_from_states(drives, name):
     d, _ = drives[name]
     run = load_run(d)
-    from seat_sim.interfaces import APPLIED_FRESH
+    from seat_common.interfaces import APPLIED_FRESH
     assert np.all(np.abs(run.u) <= 1.0) and np.all(np.abs(run.applied_u) <= 1.0)
     # each command's stamp is the stamp of a state sample (the contract): on the plant's
     # grid, within the drive (lockstep: a state the bag holds, since it holds them all)
@@ -278,7 +278,7 @@ def test_fail_passive_when_the_controller_dies(tmp_path, procs):
     In lockstep, so that this holds by design whatever the load: the plant waits up to
     lockstep_wait_s for the answer that never comes, then steps on in simulated time,
     exactly as in real time with no command (the real-time kills: tests/test_faults_ros.py)."""
-    from seat_sim.interfaces import APPLIED_FRESH, APPLIED_HELD, APPLIED_PASSIVE
+    from seat_common.interfaces import APPLIED_FRESH, APPLIED_HELD, APPLIED_PASSIVE
     from seatstack.launch.graph import RunOptions, build_params, write_params
     # (20 s of simulated time: lockstep may run faster than real time, and the kill comes
     # after 2 s of wall time)

@@ -1,7 +1,7 @@
 """The hardware frame protocol, its transports and the emulator process (no ROS).
 
 Frames are packed and decoded for real, streams go through a real pty, datagrams through
-real UDP sockets, and the emulator is a real ``python -m seat_sim.hardware.emulator``
+real UDP sockets, and the emulator is a real ``python -m seat_hardware.emulator``
 process driven by a small host written here with the same protocol module.
 """
 from __future__ import annotations
@@ -20,15 +20,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from seat_sim.hardware.protocol import (
+from seat_hardware.protocol import (
     CMD_PASSIVE, MAGIC, MAX_PAYLOAD, VERSION, BadMagicError, Command,
     CommandMode, CrcError, Flag, FrameDecoder, FrameLengthError, FrameType, FrameValueError,
     Measurement, ProtocolError, SeqEvent, SequenceTracker, Status, TruncatedFrameError,
     UnknownFrameTypeError, VersionError, pack, seq_diff, unpack)
-from seat_sim.hardware.transport import (FaultInjector, SerialTransport, UdpTransport,
+from seat_hardware.transport import (FaultInjector, SerialTransport, UdpTransport,
                                          open_pty, parse_fault)
 
-EMULATOR = [sys.executable, "-m", "seat_sim.hardware.emulator"]
+EMULATOR = [sys.executable, "-m", "seat_hardware.emulator"]
 
 CMD = Command(123456789012, CommandMode.FORCE_N, -325.5, 0)
 MEAS = Measurement(42, int(Flag.ACTIVE | Flag.RUNNING), 0, 9.81, 9.79, 0.0123, 150.25, 0.23)

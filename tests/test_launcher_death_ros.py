@@ -192,7 +192,7 @@ def test_sigkilled_launcher_leaves_no_process_and_a_readable_bag(tmp_path):
 
 def test_sigkilled_launcher_with_the_driver_stops_the_emulator_too(tmp_path):
     run_dir, children = _sigkill_the_launcher(tmp_path, "driver")
-    assert any("seat_sim.hardware.emulator" in a for a in children.values()), children
+    assert any("seat_hardware.emulator" in a for a in children.values()), children
     # the emulator got SIGTERM (a clean stop: it logs its summary), not a SIGKILL
     assert "summary " in (run_dir / "logs" / "emulator.log").read_text(errors="replace")
     counts = _check_bags(run_dir)

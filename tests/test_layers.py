@@ -9,7 +9,9 @@ import pytest
 
 CORE = [
     "seat_sim.params", "seat_sim.model", "seat_sim.discrete", "seat_sim.kernels",
-    "seat_sim.tyre", "seat_sim.interfaces", "seat_sim.paramspec",
+    "seat_sim.tyre", "seat_sim.paramspec",
+    "seat_common.interfaces", "seat_common.paramspec", "seat_common.bag", "seat_common.cdr",
+    "seat_hardware.protocol", "seat_hardware.transport", "seat_hardware.emulator",
     "road_profile.iso8608", "road_profile.synthesis", "road_profile.timebase",
     "road_profile.csv_road",
     "seat_control.lqr", "seat_control.controllers", "seat_control.closed_loop",
@@ -35,7 +37,7 @@ def test_polling_seam_matches_rclpy(ros_domain_id):
     from rclpy.qos import QoSProfile
     from std_msgs.msg import Float64
 
-    from seat_sim.nodes.polling import PolledSubscription, SubscriptionWaiter
+    from seat_common.polling import PolledSubscription, SubscriptionWaiter
     rclpy.init()
     try:
         node = rclpy.create_node("seam_probe")
@@ -64,8 +66,8 @@ def test_polling_seam_matches_rclpy(ros_domain_id):
 def test_unknown_override_seam_matches_rclpy(ros_domain_id):
     import rclpy
 
-    from seat_sim.nodes.common import StartupError, check_unknown_overrides
-    from seat_sim.paramspec import ParamSpec
+    from seat_common.node import StartupError, check_unknown_overrides
+    from seat_common.paramspec import ParamSpec
     rclpy.init(args=["x", "--ros-args", "-p", "typo_param:=1.0"])
     try:
         node = rclpy.create_node("override_probe")

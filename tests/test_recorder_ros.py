@@ -17,7 +17,7 @@ import pytest
 import yaml
 from rosbags.highlevel import AnyReader
 
-from seatstack.bag import BagReader, bag_info, read_metadata
+from seat_common.bag import BagReader, bag_info, read_metadata
 from seatstack.errors import BagError
 
 pytestmark = pytest.mark.ros

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from seat_control.closed_loop import simulate_with_ages
-from seat_sim.interfaces import APPLIED_FRESH, APPLIED_HELD, APPLIED_PASSIVE
+from seat_common.interfaces import APPLIED_FRESH, APPLIED_HELD, APPLIED_PASSIVE
 from seat_sim.model import equilibrium_state
 from seat_sim.params import TABLE1
 from seatstack.analysis.extract import RunData

@@ -68,7 +68,7 @@ def test_both_plants_are_the_simulators_kernel_on_the_same_road(both):
 def test_same_commands_and_comfort(both):
     """Every step of both drives applied the fresh answer; the commands agree to the
     protocol's float32 rounding, and so does the comfort (a_w RMS to 0.1 %)."""
-    from seat_sim.interfaces import APPLIED_FRESH
+    from seat_common.interfaces import APPLIED_FRESH
     aw = {}
     for plant in ("sim", "driver"):
         run = both[plant]

@@ -30,10 +30,10 @@ from trajectory_msgs.msg import JointTrajectory
 from road_profile.csv_road import MeasuredRoad
 from road_profile.synthesis import RoadSpec, SyntheticRoad
 from road_profile.timebase import n_samples_for, road_time_series
-from seat_sim.interfaces import ROAD_QOS, TOPICS
-from seat_sim.nodes.common import (OK, Diagnostics, StartupError, apply_rt_params,
+from seat_common.interfaces import ROAD_QOS, TOPICS
+from seat_common.node import (OK, Diagnostics, StartupError, apply_rt_params,
                                    declare_params, qos_profile, run_node)
-from seat_sim.paramspec import RT_PARAMS, ParamSpec
+from seat_common.paramspec import RT_PARAMS, ParamSpec
 
 __all__ = ["RoadNode", "ROAD_PARAMS", "ChunkEncoder", "main"]
 

@@ -7,9 +7,30 @@
   <maintainer email="seatstack@example.org">seatstack maintainers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>seat_common</exec_depend>
   <exec_depend>seat_sim</exec_depend>
-  <exec_depend>seat_control</exec_depend>
   <exec_depend>road_profile</exec_depend>
+  <exec_depend>seat_control</exec_depend>
+  <exec_depend>seat_hardware</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>trajectory_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-psutil</exec_depend>
+  <exec_depend>python3-rich</exec_depend>
+  <exec_depend>python3-zstandard</exec_depend>
+  <exec_depend>python3-lz4</exec_depend>
+  <exec_depend>python3-mcap-pip</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

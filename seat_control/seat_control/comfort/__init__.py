@@ -17,8 +17,9 @@ See ``docs/comfort.md`` for formulas, conventions and validity notes.
 """
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
+
+from seat_common.lazy import lazy_exports
 
 if TYPE_CHECKING:
     from .bands import BANDS, LABELS, ComfortBand, classify
@@ -46,17 +47,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str):
-    mod = _LAZY.get(name)
-    if mod is None:
-        raise AttributeError(f"module 'seat_control.comfort' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{mod}", __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = lazy_exports(__name__, globals(), _LAZY)
 
 
 __all__ = [

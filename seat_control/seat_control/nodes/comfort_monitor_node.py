@@ -12,7 +12,7 @@ undecodable bytes) are dropped and counted, never weighted.
 CPU (the node shares a 2-core machine with the 1 kHz loop): one timer (``_DRAIN_S``, at
 most 100 ms) takes every pending IMU sample as raw CDR bytes (no Python message objects),
 decodes the stamps and ``linear_acceleration.z`` of the whole batch with numpy at the byte
-offsets of its layout (:mod:`seatstack.analysis.cdr`, the analysis' decoder), runs the input
+offsets of its layout (:mod:`seat_common.cdr`, the analysis' decoder), runs the input
 checks on the batch as array operations (:func:`check_imu_batch`), and weights it in one
 :meth:`~seat_control.comfort.StreamingComfort.push_block`; the same tick publishes the
 metrics when due (``publish_rate_hz``) and the diagnostics once a second.
@@ -29,12 +29,12 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64
 
 from seat_control.comfort import StreamingComfort
-from seat_sim.interfaces import FRAME_SEAT, RECORDED_PUB, RECORDED_SUB, RECORDED_TOPICS, TOPICS
-from seat_sim.nodes.common import (OK, WARN, Diagnostics, StartupError, apply_rt_params,
+from seat_common.interfaces import FRAME_SEAT, RECORDED_PUB, RECORDED_SUB, RECORDED_TOPICS, TOPICS
+from seat_common.node import (OK, WARN, Diagnostics, StartupError, apply_rt_params,
                                    declare_params, qos_profile, run_node)
-from seat_sim.nodes.polling import PolledSubscription
+from seat_common.polling import PolledSubscription
 from seat_sim.params import GRAVITY_M_S2
-from seat_sim.paramspec import RT_PARAMS, ParamSpec
+from seat_common.paramspec import RT_PARAMS, ParamSpec
 
 __all__ = ["ComfortMonitorNode", "MONITOR_PARAMS", "ImuBatchDecoder", "check_imu_batch", "main"]
 
@@ -72,14 +72,14 @@ _MAX_LAYOUTS = 8
 class ImuBatchDecoder:
     """``header.stamp`` [ns], ``linear_acceleration.z`` and the frame of raw CDR Imu messages.
 
-    Uses the layouts of :mod:`seatstack.analysis.cdr`: a message is walked once per byte
+    Uses the layouts of :mod:`seat_common.cdr`: a message is walked once per byte
     layout (its frame id decides it), and every message of a batch with that layout has its
     fields read at the same offsets, vectorised. The layouts are remembered across batches,
     so a steady stream costs a few numpy calls per batch.
     """
 
     def __init__(self) -> None:
-        from seatstack.analysis import cdr   # the analysis' CDR layouts (no rclpy)
+        from seat_common import cdr   # the analysis' CDR layouts (no rclpy)
         self._cdr = cdr
         self._layouts: list = []              # (layout, its key words), newest first
 
@@ -274,7 +274,7 @@ class ComfortMonitorNode(Node):
     def _open_bag(self, bag_dir: str):
         from pathlib import Path
 
-        from seatstack.bag.writer import BagWriter  # the shared rosbag2 MCAP writer
+        from seat_common.bag.writer import BagWriter  # the shared rosbag2 MCAP writer
         # A restarted monitor never overwrites its earlier bag: it opens <bag_dir>_1, _2, ...
         base, i = Path(bag_dir), 0
         while base.exists() and (not base.is_dir() or any(base.iterdir())):

@@ -22,14 +22,15 @@ from sensor_msgs.msg import JointState
 from seat_control.controllers import (CONTROLLERS, DEFAULT_SKYHOOK_C, feedback_command,
                                       make_controller)
 from seat_control.lqr import PAPER_WEIGHTS, BrysonWeights
-from seat_sim.interfaces import (CMD_NOTICE_PASSIVE, CONTROL_PUB, CONTROL_SUB, FRAME_SEAT,
+from seat_common.interfaces import (CMD_NOTICE_PASSIVE, CONTROL_PUB, CONTROL_SUB, FRAME_SEAT,
                                  STATE_JOINTS, TOPICS, QosSpec)
-from seat_sim.nodes.common import (ERROR, OK, WARN, Diagnostics, StartupError,
+from seat_common.node import (ERROR, OK, WARN, Diagnostics, StartupError,
                                    apply_rt_params, declare_params, flush_publishers,
                                    qos_profile, run_node)
-from seat_sim.nodes.polling import PolledSubscription, SubscriptionWaiter
+from seat_common.polling import PolledSubscription, SubscriptionWaiter
 from seat_sim.params import GRAVITY_M_S2, BusSeatParams
-from seat_sim.paramspec import PLANT_PARAMS, RT_PARAMS, ParamSpec
+from seat_common.paramspec import RT_PARAMS, ParamSpec
+from seat_sim.paramspec import PLANT_PARAMS
 
 __all__ = ["ControllerNode", "CONTROLLER_PARAMS", "main"]
 
@@ -293,7 +294,7 @@ class ControllerNode(Node):
         from rcl_interfaces.msg import SetParametersResult
         # rclpy calls this before declare_params' range check (the last callback added runs
         # first): validate here too, then act
-        from seat_sim.nodes.common import reject_invalid
+        from seat_common.node import reject_invalid
         ok = reject_invalid(self, CONTROLLER_PARAMS, params)
         if not ok.successful:
             return ok

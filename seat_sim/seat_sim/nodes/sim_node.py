@@ -24,9 +24,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from seat_sim.deadline import wait_for_deadline
+from seat_common.deadline import wait_for_deadline
 from seat_sim.discrete import discretize
-from seat_sim.interfaces import (APPLIED_CONFLICT, APPLIED_FRESH, APPLIED_HELD,
+from seat_common.interfaces import (APPLIED_CONFLICT, APPLIED_FRESH, APPLIED_HELD,
                                  APPLIED_PASSIVE, APPLIED_REFUSED, CMD_NOTICE_PASSIVE,
                                  COMMAND_TIMEOUT_S,
                                  CLOCK_QOS, CONTROL_SUB, FRAME_SEAT, LOCKSTEP_SUB, RECORDED_PUB, ROAD_QOS,
@@ -34,10 +34,11 @@ from seat_sim.interfaces import (APPLIED_CONFLICT, APPLIED_FRESH, APPLIED_HELD,
 from seat_sim.kernels import plant_step, seat_acceleration, warm_up
 from seat_sim.model import FA, Z1, Z1D, Z2, Z2D, Z3, Z3D, equilibrium_state
 from seat_sim.params import GRAVITY_M_S2, BusSeatParams
-from seat_sim.paramspec import PLANT_PARAMS, RT_PARAMS, ParamSpec
+from seat_common.paramspec import RT_PARAMS, ParamSpec
+from seat_sim.paramspec import PLANT_PARAMS
 
-from .polling import PolledSubscription, SubscriptionWaiter
-from .common import (ERROR, LOCKSTEP_FLUSH_S, LOCKSTEP_FLUSH_STEPS, OK, WARN, Diagnostics,
+from seat_common.polling import PolledSubscription, SubscriptionWaiter
+from seat_common.node import (ERROR, LOCKSTEP_FLUSH_S, LOCKSTEP_FLUSH_STEPS, OK, WARN, Diagnostics,
                      StartupError, apply_rt_params, declare_params, flush_publishers,
                      qos_profile, run_node)
 

@@ -5,6 +5,7 @@ Every class is a ``ValueError`` subclass whose message names the bad input.
 from __future__ import annotations
 
 from road_profile.errors import RoadError
+from seat_common.errors import BagError
 from seat_control.errors import ComfortInputError, DesignError
 from seat_sim.errors import ParameterError
 
@@ -15,14 +16,10 @@ class SeatstackError(ValueError):
     """Base of the bringup layer's user-facing errors."""
 
 
-class BagError(SeatstackError):
-    """A bag directory or MCAP file is missing, empty, corrupt or lacks a needed topic."""
-
-
 class LaunchError(SeatstackError):
     """The node graph cannot be started as asked (bad option, params file, bag dir)."""
 
 
 #: Errors caught by the CLI and printed as one ``ERROR:`` line (exit 2).
-USER_ERRORS = (SeatstackError, RoadError, ParameterError, DesignError, ComfortInputError,
+USER_ERRORS = (SeatstackError, BagError, RoadError, ParameterError, DesignError, ComfortInputError,
                FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError)

@@ -15,7 +15,7 @@ import importlib
 import time
 from pathlib import Path
 
-from .bag.reader import BagReader
+from seat_common.bag.reader import BagReader
 from .errors import BagError
 
 __all__ = ["play"]
@@ -40,7 +40,7 @@ def play(bag_dir: str | Path, *, rate: float = 1.0, topics: list[str] | None = N
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
 
-    from seat_sim.nodes.common import flush_publishers
+    from seat_common.node import flush_publishers
 
     if not (rate > 0):
         raise BagError(f"--rate must be > 0, got {rate!r}")

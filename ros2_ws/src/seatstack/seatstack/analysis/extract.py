@@ -1,6 +1,6 @@
 """Turn a recorded run (a rosbag2 MCAP directory) into numpy arrays, SI units.
 
-Topic names default to the graph's contract (seat_sim.interfaces); ``remap`` maps a role
+Topic names default to the graph's contract (seat_common.interfaces); ``remap`` maps a role
 (``imu``, ``state``, ``command``, ``tyre``, ``aw_rms`` ...) to another topic name so bags from
 other layouts can be analysed.
 
@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from seat_sim.interfaces import CMD_NOTICE_PASSIVE, RECORDED_TOPICS, TOPICS
+from seat_common.interfaces import CMD_NOTICE_PASSIVE, RECORDED_TOPICS, TOPICS
 
-from ..bag.reader import BagReader
+from seat_common.bag.reader import BagReader
 from ..errors import BagError
 
 __all__ = ["RunData", "load_run", "find_bag_dir", "ROLES", "ROLE_TYPES", "METRIC_ROLES"]
@@ -68,7 +68,7 @@ class RunData:
     answer); cmd_notice : True for the controller's fail-passive notices (u = 0, not an
     answer); applied_stamp_ns, applied_u, applied_why, applied_age : the plant's own record
     (/seat/applied) of the command applied over each step k -> k+1: stamp of state k [ns], u
-    [-], reason code (seat_sim.interfaces.APPLIED_REASONS) and age of the command [steps]; state_stamp_ns, state_log_ns, state_publish_ns : the states' stamps, receive and
+    [-], reason code (seat_common.interfaces.APPLIED_REASONS) and age of the command [steps]; state_stamp_ns, state_log_ns, state_publish_ns : the states' stamps, receive and
     send times [ns]; metrics : {name: (t [s], value)} as logged live; metrics_source : the bag
     they came from; diagnostics : list of (log time [ns], status dict); roles : role -> topic
     used; notes : what was missing or skipped, one sentence each.

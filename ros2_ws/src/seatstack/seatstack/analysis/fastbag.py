@@ -2,11 +2,11 @@
 
 The generic path (``BagReader`` + ``rclpy.serialization.deserialize_message``) costs several
 microseconds per message in Python. Here the MCAP indexes do the work: each file's summary
-(checked by :func:`seatstack.bag._files.read_summary`) lists its chunks, each chunk's message
+(checked by :func:`seat_common.bag._files.read_summary`) lists its chunks, each chunk's message
 index records give the offset of every message of a channel inside the chunk, so a batch of
 chunks is read in one system call, decompressed if needed, its CRC checked, and the message
 records of the wanted channels are located and checked (opcode, channel id, bounds) with numpy
-gathers; their CDR payloads are then decoded with :func:`seatstack.analysis.cdr.decode_batch`.
+gathers; their CDR payloads are then decoded with :func:`seat_common.cdr.decode_batch`.
 Types without a fast decoder (``/diagnostics`` and the like, a few messages per second) are
 returned as their CDR bytes. Files without chunk indexes, or chunks without message indexes,
 are read with a plain record scan. Messages come out in log-time order (stable), as
@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..bag._files import bag_files, read_summary, recorder_was_killed, recover_hint
+from seat_common.bag._files import bag_files, read_summary, recorder_was_killed, recover_hint
 from ..errors import BagError
-from .cdr import FAST_TYPES, CdrError, decode_batch, read_at
+from seat_common.cdr import FAST_TYPES, CdrError, decode_batch, read_at
 
 __all__ = ["TopicData", "read_topics", "BATCH_BYTES"]
 
@@ -387,7 +387,7 @@ def read_topics(bag_dir: str | os.PathLike[str], topics: Mapping[str, str], *,
     Parameters
     ----------
     bag_dir : path
-        A rosbag2 MCAP directory (checked as :class:`~seatstack.bag.reader.BagReader` does).
+        A rosbag2 MCAP directory (checked as :class:`~seat_common.bag.reader.BagReader` does).
     topics : mapping of str to str
         Topic name -> type name; topics absent from the bag are returned empty.
     validate_crc : bool

@@ -14,12 +14,12 @@ from pathlib import Path
 import numpy as np
 
 from seat_sim.discrete import discretize
-from seat_sim.interfaces import APPLIED_FRESH, APPLIED_REASONS
+from seat_common.interfaces import APPLIED_FRESH, APPLIED_REASONS
 from seat_sim.kernels import open_loop
 from seat_sim.model import equilibrium_state
 from seat_sim.params import BusSeatParams
 
-from ..bag.reader import BagReader
+from seat_common.bag.reader import BagReader
 from ..errors import BagError
 from .extract import RunData, find_bag_dir
 

@@ -19,10 +19,10 @@ from sensor_msgs.msg import Imu, JointState
 
 from seat_control.controllers import feedback_command, make_controller
 from seat_sim.discrete import discretize
-from seat_sim.interfaces import CONTROL_PUB, CONTROL_SUB, RECORDED_PUB, ROAD_QOS, TOPICS
+from seat_common.interfaces import CONTROL_PUB, CONTROL_SUB, RECORDED_PUB, ROAD_QOS, TOPICS
 from seat_sim.kernels import plant_step, seat_acceleration
 from seat_sim.model import equilibrium_state
-from seat_sim.nodes.common import qos_profile
+from seat_common.node import qos_profile
 from seat_sim.params import GRAVITY_M_S2, TABLE1
 from trajectory_msgs.msg import JointTrajectory
 

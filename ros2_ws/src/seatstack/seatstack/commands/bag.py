@@ -17,14 +17,14 @@ def _add_dir(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_info(args: argparse.Namespace) -> int:
-    from ..bag import bag_info, format_info
+    from seat_common.bag import bag_info, format_info
 
     print(format_info(bag_info(args.bag_dir)))
     return 0
 
 
 def _run_recover(args: argparse.Namespace) -> int:
-    from ..bag import recover
+    from seat_common.bag import recover
 
     print(recover(args.bag_dir).format())
     return 0

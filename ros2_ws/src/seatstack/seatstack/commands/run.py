@@ -259,7 +259,7 @@ def _rt_line(rt: bool) -> str:
     """One line on the real-time profile: on (and why it is permitted), or why not."""
     if not rt:
         return "real-time profile: off (--no-rt): normal scheduling"
-    from seat_sim.nodes.common import rt_permission
+    from seat_common.node import rt_permission
     ok, why = rt_permission(80)
     if ok:
         return f"real-time profile: on ({why} may use SCHED_FIFO)"

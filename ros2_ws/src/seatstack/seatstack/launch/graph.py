@@ -15,9 +15,9 @@ from pathlib import Path
 import yaml
 
 from road_profile.iso8608 import road_class
-from seat_sim.interfaces import RECORDED_TOPICS
+from seat_common.interfaces import RECORDED_TOPICS
 from seat_sim.params import BusSeatParams
-from seat_sim.paramspec import ParamSpec, ParamSpecError, validate_value
+from seat_common.paramspec import ParamSpec, ParamSpecError, validate_value
 
 from ..errors import LaunchError
 
@@ -50,8 +50,8 @@ NODES = (
 #: ``--plant driver``: the actuator driver replaces the simulator (with the hardware emulator,
 #: a separate non-ROS process, behind it); the road node is not needed (the emulator
 #: computes the road), controller, monitor and recorder are unchanged.
-DRIVER_NODE = NodeSpec("seat_driver", "seat_sim.nodes.driver_node",
-                       "seat_sim.nodes.driver_node:DRIVER_PARAMS")
+DRIVER_NODE = NodeSpec("seat_driver", "seat_hardware.nodes.driver_node",
+                       "seat_hardware.nodes.driver_node:DRIVER_PARAMS")
 
 
 def graph_nodes(plant: str = "sim") -> tuple[NodeSpec, ...]:
@@ -273,7 +273,7 @@ def build_params(opt: RunOptions) -> dict[str, dict]:
 def emulator_args(opt: RunOptions, params: dict) -> list[str]:
     """Command line of the hardware emulator for ``--plant driver`` (same road and plant)."""
     import sys
-    args = [sys.executable, "-m", "seat_sim.hardware.emulator", "--port", "0",
+    args = [sys.executable, "-m", "seat_hardware.emulator", "--port", "0",
             "--road-class", opt.road, "--seed", str(opt.seed), "--speed",
             str(opt.speed_kmh), "--duration-s", str(opt.drive_duration_s())]
     if opt.road_csv:

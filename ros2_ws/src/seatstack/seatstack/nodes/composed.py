@@ -10,7 +10,7 @@ import sys
 from road_profile.nodes.road_node import RoadNode
 from seat_control.nodes.comfort_monitor_node import ComfortMonitorNode
 from seat_control.nodes.controller_node import ControllerNode
-from seat_sim.nodes.common import run_nodes
+from seat_common.node import run_nodes
 from seat_sim.nodes.sim_node import SimNode
 
 

@@ -51,11 +51,11 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from seatstack.bag import BagWriter
-from seatstack.bag.msgdefs import normalize_type_name
-from seatstack.bag.qos import QosProfile as OfferedQos
-from seatstack.bag.qos import adapt_request_to_offers
-from seat_sim.nodes.polling import hide_from_executor
+from seat_common.bag import BagWriter
+from seat_common.bag.msgdefs import normalize_type_name
+from seat_common.bag.qos import QosProfile as OfferedQos
+from seat_common.bag.qos import adapt_request_to_offers
+from seat_common.polling import hide_from_executor
 from seatstack.errors import BagError, LaunchError
 
 __all__ = ["RecorderNode", "TopicRequest", "parse_topics", "take_raw", "take_raw_batch",
@@ -110,7 +110,7 @@ def take_raw_batch(subscription: Any, limit: int, datas: list, recv_ns: list, sr
 
 
 def offered_qos(profile: Any) -> OfferedQos:
-    """Plain :class:`seatstack.bag.qos.QosProfile` from an rclpy ``QoSProfile``."""
+    """Plain :class:`seat_common.bag.qos.QosProfile` from an rclpy ``QoSProfile``."""
     return OfferedQos(
         history=int(profile.history), depth=int(profile.depth),
         reliability=int(profile.reliability), durability=int(profile.durability),

@@ -34,7 +34,7 @@ __all__ = ["ActuatorModel", "Applied", "Trip", "applied_commands", "passive_trip
 #: |u| below this is "no command" (the reconstruction is exact to ~1e-14).
 ZERO_TOL = 1e-9
 
-# the reason codes of /seat/applied (seat_sim.interfaces.APPLIED_*; not imported, so this
+# the reason codes of /seat/applied (seat_common.interfaces.APPLIED_*; not imported, so this
 # module needs no plant package)
 _FRESH, _HELD, _PASSIVE, _REFUSED, _CONFLICT = 0, 1, 2, 3, 4
 #: reasons of a step that applied a command (the fresh one, or the one held)

@@ -42,7 +42,7 @@ __all__ = ["SoakOptions", "run_soak", "format_report"]
 
 _SAMPLE_PERIOD_S = 1.0
 _CONTROLLER = "lqr_controller"
-#: /seat/applied reasons of a step that applied a command (seat_sim.interfaces: fresh,
+#: /seat/applied reasons of a step that applied a command (seat_common.interfaces: fresh,
 #: held, refused-and-held)
 _APPLYING = (0, 1, 3)
 
@@ -293,7 +293,7 @@ def _counter(status: dict, key: str) -> int | None:
 def _plant_timing(run_dir: Path) -> tuple[int, int]:
     """(step [ns], command timeout [steps]) of the run's simulator (its params.yaml)."""
     import yaml
-    from seat_sim.interfaces import COMMAND_TIMEOUT_S
+    from seat_common.interfaces import COMMAND_TIMEOUT_S
     p = run_dir / "params.yaml"
     sim = (yaml.safe_load(p.read_text()) or {}).get("seat_sim", {}).get(
         "ros__parameters", {}) if p.exists() else {}
@@ -317,7 +317,7 @@ def _plant_command_age_ms(run, t_from_ns: int, t_to_ns: int) -> float | None:
 
 def _bag_report(run_dir: Path, instances: list[_Instance], faults: list[dict]) -> dict:
     from ..analysis.extract import load_run
-    from ..bag import bag_info
+    from seat_common.bag import bag_info
     run = load_run(run_dir)
     counts = bag_info(run_dir / "graph").topic_counts
     loss: dict[str, dict] = {}
@@ -467,7 +467,7 @@ def _diag_publish_times(run_dir: Path) -> dict:
     """(log time, message) -> publish time of the recorded /diagnostics messages."""
     from rclpy.serialization import deserialize_message
     from diagnostic_msgs.msg import DiagnosticArray
-    from ..bag.reader import BagReader
+    from seat_common.bag.reader import BagReader
     out = {}
     for m in BagReader(run_dir / "graph").messages(["/diagnostics"]):
         for st in deserialize_message(m.data, DiagnosticArray).status:

@@ -1,4 +1,4 @@
-"""A stand-in for the seat's embedded actuator controller: ``python -m seat_sim.hardware.emulator``.
+"""A stand-in for the seat's embedded actuator controller: ``python -m seat_hardware.emulator``.
 
 A separate process with no ROS. It speaks :mod:`.protocol` over UDP, a serial device or a
 pty it creates, and steps the plant at 1 kHz of device time, in real time, sleeping to
@@ -55,7 +55,7 @@ import numpy as np
 from road_profile.csv_road import MeasuredRoad
 from road_profile.synthesis import RoadSpec, SyntheticRoad
 from road_profile.timebase import road_time_series
-from seat_sim.deadline import wait_for_deadline
+from seat_common.deadline import wait_for_deadline
 from seat_sim.discrete import discretize
 from seat_sim.kernels import plant_step, seat_acceleration, warm_up
 from seat_sim.model import FA, Z1, Z2, Z2D, Z3, equilibrium_state
@@ -582,7 +582,7 @@ def _fault_item(text: str):
 def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
     """Command line -> :class:`EmulatorConfig` (``--help`` lists every option)."""
     d = EmulatorConfig()
-    p = _Parser(prog="python -m seat_sim.hardware.emulator",
+    p = _Parser(prog="python -m seat_hardware.emulator",
                 description="Seat actuator controller emulator (protocol v1, no ROS).")
     a = p.add_argument
     a("--transport", choices=("udp", "serial", "pty"), default=d.transport)

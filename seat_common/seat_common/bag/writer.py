@@ -221,7 +221,7 @@ class BagWriter:
             Topic name (``/seat/imu``).
         type_name : str
             ``pkg/msg/Type``; its full definition is looked up with
-            :func:`~seatstack.bag.msgdefs.message_definition` unless ``schema_text`` is given.
+            :func:`~seat_common.bag.msgdefs.message_definition` unless ``schema_text`` is given.
         offered_qos : iterable of QosProfile or mapping
             What the publishers offer (stored as ``offered_qos_profiles``).
         type_hash : str, optional

@@ -1,8 +1,8 @@
 """``seat_driver`` node: the real actuator driver. Replaces ``seat_sim`` behind the same topics.
 
 It talks to the seat's embedded actuator controller (or its stand-in,
-``python -m seat_sim.hardware.emulator``) with the frame protocol of
-:mod:`seat_sim.hardware.protocol`, over UDP or a serial line, and offers the simulator's ROS
+``python -m seat_hardware.emulator``) with the frame protocol of
+:mod:`seat_hardware.protocol`, over UDP or a serial line, and offers the simulator's ROS
 interface (docs/interfaces.md): /seat/imu, /seat/state, /bus/tyre_force (only when the device
 sends the emulator's plant-state block), /diagnostics; it takes /seat/actuator_cmd.
 
@@ -40,20 +40,20 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 
-from seat_sim.hardware.protocol import (CMD_PASSIVE, Command, CommandMode, Fault, Flag,
+from seat_hardware.protocol import (CMD_PASSIVE, Command, CommandMode, Fault, Flag,
                                         FrameType, SequenceTracker, SeqEvent, Status, pack)
-from seat_sim.hardware.transport import (DEFAULT_PORT, SerialTransport, TransportError,
+from seat_hardware.transport import (DEFAULT_PORT, SerialTransport, TransportError,
                                          UdpTransport)
-from seat_sim.interfaces import (APPLIED_FRESH, APPLIED_HELD, APPLIED_PASSIVE,
+from seat_common.interfaces import (APPLIED_FRESH, APPLIED_HELD, APPLIED_PASSIVE,
                                  CLOCK_QOS, CMD_NOTICE_PASSIVE, COMMAND_TIMEOUT_S, CONTROL_SUB,
                                  FRAME_BODY, FRAME_SEAT, RECORDED_PUB, STATE_JOINTS, TOPICS)
 from seat_sim.params import TABLE1
-from seat_sim.paramspec import RT_PARAMS, ParamSpec
+from seat_common.paramspec import RT_PARAMS, ParamSpec
 
-from .common import (ERROR, LOCKSTEP_FLUSH_STEPS, OK, WARN, Diagnostics,
+from seat_common.node import (ERROR, LOCKSTEP_FLUSH_STEPS, OK, WARN, Diagnostics,
                      StartupError, apply_rt_params, apply_rt_settings, declare_params,
                      flush_publishers, qos_profile, run_node)
-from .polling import PolledSubscription, SubscriptionWaiter
+from seat_common.polling import PolledSubscription, SubscriptionWaiter
 
 __all__ = ["DriverNode", "DRIVER_PARAMS", "RAW_TOPICS", "main"]
 

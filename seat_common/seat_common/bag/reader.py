@@ -54,7 +54,7 @@ class BagReader:
     Raises
     ------
     BagError
-        As :func:`seatstack.bag.info.bag_info`: missing directory, no ``.mcap``, a truncated
+        As :func:`seat_common.bag.info.bag_info`: missing directory, no ``.mcap``, a truncated
         or corrupt file (run ``seatstack bag recover DIR``), a bag never closed, or no message.
     """
 

@@ -18,8 +18,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from seat_sim.interfaces import QosSpec
-from seat_sim.paramspec import ParamSpec, ParamSpecError, validate_value
+from seat_common.interfaces import QosSpec
+from seat_common.paramspec import ParamSpec, ParamSpecError, validate_value
 
 __all__ = ["qos_profile", "declare_params", "check_unknown_overrides", "param_values",
            "Diagnostics", "apply_rt_settings", "apply_rt_params", "middleware_threads", "rt_permission",
@@ -34,7 +34,7 @@ class StartupError(ValueError):
 
 
 def qos_profile(spec: QosSpec) -> QoSProfile:
-    """rclpy QoS for a :class:`seat_sim.interfaces.QosSpec`."""
+    """rclpy QoS for a :class:`seat_common.interfaces.QosSpec`."""
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=spec.depth,
@@ -131,7 +131,7 @@ def check_unknown_overrides(node: Node, specs: Iterable[ParamSpec]) -> None:
     overrides = getattr(node, "_parameter_overrides", None)
     if overrides is None:
         raise RuntimeError("rclpy changed: Node._parameter_overrides is gone; update "
-                           "seat_sim.nodes.common.check_unknown_overrides")
+                           "seat_common.node.check_unknown_overrides")
     unknown = sorted(set(overrides) - declared)
     if unknown:
         raise StartupError(f"{node.get_name()}: unknown parameter {unknown[0]!r} (declared: "
@@ -146,7 +146,7 @@ class Diagnostics:
     """Publishes one DiagnosticStatus per node on /diagnostics (hardware_id = node name)."""
 
     def __init__(self, node: Node, topic: str = "/diagnostics", hardware_id: str = ""):
-        from seat_sim.interfaces import RECORDED_PUB
+        from seat_common.interfaces import RECORDED_PUB
         self._node = node
         self._pub = node.create_publisher(DiagnosticArray, topic, qos_profile(RECORDED_PUB))
         self.publisher = self._pub

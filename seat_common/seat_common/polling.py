@@ -27,7 +27,7 @@ def hide_from_executor(node: Node, sub) -> None:
     internal = getattr(node, "_subscriptions", None)
     if internal is None or sub not in internal:
         raise RuntimeError("rclpy changed: Node._subscriptions is gone; update "
-                           "seat_sim.nodes.polling")
+                           "seat_common.polling")
     internal.remove(sub)
     for handler in list(getattr(sub, "event_handlers", ())):
         node.remove_waitable(handler)

@@ -93,7 +93,7 @@ COMMAND_TIMEOUT_S = 0.010
 
 @dataclass(frozen=True)
 class QosSpec:
-    """QoS as plain values; ``seat_sim.nodes.common.qos_profile`` turns it into rclpy QoS."""
+    """QoS as plain values; ``seat_common.node.qos_profile`` turns it into rclpy QoS."""
 
     reliability: str = "reliable"      # "reliable" | "best_effort"
     durability: str = "volatile"       # "volatile" | "transient_local"
