@@ -430,8 +430,9 @@ def test_emulator_physics_road_commands_and_watchdog(tmp_path):
     # 3. hardware watchdog: 50 ticks after the last command, u = 0, flagged, counted
     last = max(c.ref_sample for c in host.sent if c.ref_sample < 800)
     tripped = [k for k in ks if meas[k].flags & Flag.WATCHDOG and k > last]
-    # the timer starts when the last command is received, at tick last+1 at the earliest:
-    # never before sample last+51; then it stays tripped until commands resume
+    # the watchdog counts device ticks from the sample the newest command answers: the
+    # step last+50 -> last+51 is the first at u = 0, so sample last+51 is the first flagged,
+    # never earlier; then it stays tripped until commands resume
     assert tripped and last + 51 <= tripped[0] < 1100
     assert all(meas[k].flags & Flag.WATCHDOG for k in ks if tripped[0] <= k <= 1100)
     assert all(applied[k] == 0.0 for k in ks if tripped[0] <= k <= 1100)
@@ -446,7 +447,7 @@ def test_emulator_physics_road_commands_and_watchdog(tmp_path):
     final = host.status[-1]
     assert final.flags & Flag.DRIVE_COMPLETE and final.watchdog_trips >= 1
     s = json.loads(summary.read_text())
-    assert s["cmd_nan"] >= 100 and s["cmd_future"] >= 100 and s["saturated"] >= 100
+    assert s["cmd_nan"] >= 100 and s["cmd_foreign"] >= 100 and s["saturated"] >= 100
     assert s["watchdog_trips"] == final.watchdog_trips and s["steps"] == 1400
 
 

@@ -11,6 +11,7 @@ CORE = [
     "seat_sim.params", "seat_sim.model", "seat_sim.discrete", "seat_sim.kernels",
     "seat_sim.tyre", "seat_sim.paramspec",
     "seat_common.interfaces", "seat_common.paramspec", "seat_common.bag", "seat_common.cdr",
+    "seat_common.csvtable", "seat_common.loop", "seat_sim.device",
     "seat_hardware.protocol", "seat_hardware.transport", "seat_hardware.emulator",
     "road_profile.iso8608", "road_profile.synthesis", "road_profile.timebase",
     "road_profile.csv_road",

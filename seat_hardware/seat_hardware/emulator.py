@@ -12,10 +12,11 @@ Life cycle: it waits for a host heartbeat carrying ``HOST_READY`` (``--wait-host
 sends measurement k = 0 and steps. Step k -> k+1 applies the command whose ``ref_sample`` is
 k (fresh), else holds the newest accepted one (held); at each tick it waits up to
 ``--command-grace-ms`` (0.5 ms) for that fresh command, like the simulator node. Its **hardware watchdog** runs on
-device time, independent of the host and of ROS: a timer restarted by every accepted command
-frame; when it reaches ``--watchdog-ms`` the emulator applies u = 0, sets ``WATCHDOG`` in
-every frame, counts a trip, and resumes with the next fresh command. (A command answering a
-sample older than the watchdog window is refused and does not restart the timer.)
+device time, independent of the host and of ROS: once the newest accepted command answers a
+sample ``--watchdog-ms`` or more old (counted in device ticks), the emulator applies u = 0,
+sets ``WATCHDOG`` in every frame, counts a trip, and resumes with the next command that is
+recent enough. The acceptance rules and this timeout are the simulator's own
+(:mod:`seat_sim.device`), so the two plants behave the same.
 A command is converted with the actuator model of the plant: force setpoints F [N] become
 u = F / k_a, u is limited to ``--force-limit-n`` / k_a (<= 1), and F_a follows with the
 first-order lag T_a (eq. 4).
@@ -56,10 +57,10 @@ from road_profile.csv_road import MeasuredRoad
 from road_profile.synthesis import RoadSpec, SyntheticRoad
 from road_profile.timebase import road_time_series
 from seat_common.deadline import wait_for_deadline
-from seat_sim.discrete import discretize
-from seat_sim.kernels import plant_step, seat_acceleration, warm_up
-from seat_sim.model import FA, Z1, Z2, Z2D, Z3, equilibrium_state
-from seat_sim.params import GRAVITY_M_S2, PARAM_UNITS, TABLE1
+from seat_common.loop import freeze_gc
+from seat_sim.device import SeatDevice
+from seat_sim.kernels import warm_up
+from seat_sim.params import PARAM_UNITS, TABLE1
 
 from .protocol import (CMD_PASSIVE, CommandMode, Fault, Flag, FrameType, Measurement,
                        SequenceTracker, SeqEvent, Status, pack_measurement, pack_status)
@@ -137,15 +138,17 @@ class Emulator:
         self.params = TABLE1.with_(**cfg.plant)
         self.dt_s = 1.0 / cfg.rate_hz
         self.dt_ns = int(round(1e9 * self.dt_s))
-        self.model = discretize(self.params, self.dt_s)
-        # body (floor) acceleration z2ddot = A[z2dot] . x (no feedthrough: Fa is a state)
-        self.Cb = np.ascontiguousarray(self.model.continuous.A[Z2D])
         self.wd_steps = max(1, int(round(cfg.watchdog_ms * 1e-3 / self.dt_s)))
-        self.wd_ns = self.wd_steps * self.dt_ns
-        self._cmd_ns = 0
         ka = self.params.ka
         flim = cfg.force_limit_n if cfg.force_limit_n > 0 else ka
         self.u_limit = min(1.0, flim / ka)
+        # the device rules (seat_sim.device): the watchdog is the rules' fail-passive timeout,
+        # counted in device ticks from the sample the newest accepted command answers
+        self.device = SeatDevice(self.params, self.dt_s, self.wd_steps, u_limit=self.u_limit,
+                                 accel_noise_std=cfg.accel_noise_std,
+                                 accel_bias=cfg.accel_bias, noise_seed=cfg.noise_seed)
+        self.rules = self.device.rules
+        self.model = self.device.model
         if not (math.isfinite(cfg.lockstep_wait_s) and cfg.lockstep_wait_s > 0):
             raise ValueError(f"--lockstep-wait-s must be > 0 s, got {cfg.lockstep_wait_s!r}")
         self.max_steps = int(round(cfg.duration_s / self.dt_s)) if cfg.duration_s > 0 else 0
@@ -159,9 +162,6 @@ class Emulator:
             self.max_steps = min(self.max_steps, last) if self.max_steps else last
         self._road = np.zeros(0)
         self._road_k0 = 0
-        self.rng = np.random.default_rng(cfg.noise_seed)
-        self._noise = np.zeros(0)
-        self._noise_i = 0
         self._pty = None
         self.link = self._open_link()
         self.tx = FaultInjector(self.link, cfg.faults, cfg.fault_seed) if cfg.faults \
@@ -175,16 +175,12 @@ class Emulator:
         self.tripped = False
         self._tripped_at = (0, -1)
         self._flags_changed = False
-        self._cmd = (-1, 0.0, False)    # (ref_sample, u, commanded passive)
-        self._saturated = False
         self._faults_latched = 0
         self.host_flags = 0
-        self.c = dict(steps=0, watchdog_trips=0, cmd_rx=0, cmd_fresh=0, cmd_held=0,
-                      passive_steps=0, saturated=0, overruns=0, overrun_steps=0,
-                      cmd_rejected=0, cmd_nan=0, cmd_future=0, cmd_late=0, cmd_stale=0,
-                      cmd_bad_mode=0, lost_contact_steps=0, measurements_tx=0,
-                      status_tx=0, lockstep_timeouts=0)
-        self._t0_ns = 0                  # device time of sample 0 [ns, monotonic]
+        # the device's counters (steps, missed, passive, refused, lost contact) and the link's
+        self.c = self.device.counters
+        self.c.update(cmd_rx=0, cmd_rejected=0, cmd_bad_mode=0, overruns=0, overrun_steps=0,
+                      measurements_tx=0, status_tx=0, lockstep_timeouts=0)
         self._silent_since = None        # lockstep: newest answer when a wait timed out
 
     # ------------------------------------------------------------------ link
@@ -224,64 +220,36 @@ class Emulator:
         return float(self._road[0])
 
     # ------------------------------------------------------------------ frames in
-    def _device_now_ns(self) -> int:
-        """Device time [ns]: the wall clock, or in lockstep the time of the current sample
-        (a command that arrives while the device waits on sample k arrived at k)."""
-        if self.cfg.lockstep:
-            return self._t0_ns + self.k * self.dt_ns
-        return time.monotonic_ns()
-
     def _drain(self, timeout_s: float = 0.0) -> None:
         frames = self.link.recv(timeout_s)
-        now_ns = self._device_now_ns()
         for f in frames:
             ev, _n = self.host_seq.update(f.seq)
             if ev in (SeqEvent.LATE, SeqEvent.DUPLICATE):
                 continue
             if f.type is FrameType.COMMAND:
-                self._on_command(f.payload, now_ns)
+                self._on_command(f.payload)
             elif f.type is FrameType.STATUS:
                 self.host_flags = f.payload.flags
 
-    def _on_command(self, cmd, now_ns: int) -> None:
+    def _on_command(self, cmd) -> None:
+        """A command frame: the protocol's part (mode, force to u = F / k_a), then the
+        device rules decide (seat_sim.device.CommandRules.offer)."""
         c = self.c
         c["cmd_rx"] += 1
-        ref, j = cmd.ref_sample, self._cmd[0]
         if not self.started:
             return
-        reject = None
-        if not math.isfinite(cmd.value):
-            reject = "cmd_nan"
-        elif ref > self.k:
-            reject = "cmd_future"
-        elif ref <= j:
-            reject = "cmd_late"
-        elif self.k - ref >= self.wd_steps:
-            reject = "cmd_stale"
-        elif cmd.mode not in (CommandMode.NORMALIZED, CommandMode.FORCE_N):
-            reject = "cmd_bad_mode"
-        if reject:
-            c[reject] += 1
+        if cmd.mode not in (CommandMode.NORMALIZED, CommandMode.FORCE_N):
+            c["cmd_bad_mode"] += 1
             c["cmd_rejected"] += 1
             return
-        passive = bool(cmd.flags & CMD_PASSIVE)
-        if passive:
-            u = 0.0
-        elif cmd.mode == CommandMode.FORCE_N:
-            u = cmd.value / self.params.ka
-        else:
-            u = cmd.value
-        lim = self.u_limit
-        self._saturated = u > lim or u < -lim
-        if self._saturated:
-            c["saturated"] += 1
-            u = lim if u > lim else -lim
-        self._cmd = (ref, u, passive)
-        self._cmd_ns = now_ns            # feeds the watchdog
+        u = cmd.value / self.params.ka if cmd.mode == CommandMode.FORCE_N else cmd.value
+        if not self.rules.offer(cmd.ref_sample, u, self.k, bool(cmd.flags & CMD_PASSIVE)):
+            c["cmd_rejected"] += 1
 
     # ------------------------------------------------------------------ frames out
     def flags(self) -> int:
-        j, _u, passive = self._cmd
+        r = self.rules
+        j, passive = r.j, r.commanded_passive
         f = 0
         if self.started:
             f |= Flag.RUNNING
@@ -293,7 +261,7 @@ class Emulator:
             f |= Flag.COMMANDED_PASSIVE
         elif j >= 0 and self.started:
             f |= Flag.ACTIVE
-        if self._saturated:
+        if r.saturated:
             f |= Flag.SATURATED
         if self.complete:
             f |= Flag.DRIVE_COMPLETE
@@ -304,43 +272,29 @@ class Emulator:
         hs = self.host_seq
         c = self.c
         s = Status(self.k, self.dt_ns, self.flags(), self._faults_latched,
-                   c["watchdog_trips"], st.frames, st.frames_tx, st.crc_errors,
-                   st.bad_frames + st.version_errors, hs.lost, hs.reordered, c["cmd_fresh"],
-                   c["cmd_held"], c["passive_steps"], c["saturated"], c["overruns"],
-                   c["cmd_rejected"])
+                   c["fail_passive_events"], st.frames, st.frames_tx, st.crc_errors,
+                   st.bad_frames + st.version_errors, hs.lost, hs.reordered,
+                   c["steps"] - c["missed_steps"], c["missed_steps"], c["passive_steps"],
+                   c["cmd_clamped"], c["overruns"], c["cmd_rejected"])
         self._faults_latched &= ~int(Fault.OVERRUN)
         self.tx.now_s = self.k * self.dt_s
         self.tx.send(pack_status(s, self._next_seq(), time.monotonic_ns()))
         c["status_tx"] += 1
 
-    def _noise_sample(self) -> float:
-        if self.cfg.accel_noise_std <= 0.0:
-            return 0.0
-        if self._noise_i >= self._noise.shape[0]:
-            self._noise = self.rng.normal(0.0, self.cfg.accel_noise_std, 4096)
-            self._noise_i = 0
-        v = self._noise[self._noise_i]
-        self._noise_i += 1
-        return float(v)
-
-    def _send_measurement(self, k: int, x: np.ndarray, u_applied: float) -> None:
+    def _send_measurement(self, k: int, u_applied: float) -> None:
         cfg = self.cfg
-        zeta = self.zeta(k)
-        tyre = -self.params.k3 * (x[Z3] - zeta)
+        d = self.device
+        x = d.x
+        lost = d.counters["lost_contact_steps"]
+        seat, floor, stroke, tyre = d.sample(self.zeta(k))
         flags = self.flags()
-        if self.params.static_tyre_force_n + tyre <= 0.0:
+        if d.counters["lost_contact_steps"] != lost:
             flags |= Flag.LOST_CONTACT
-            self.c["lost_contact_steps"] += 1
-        stroke = x[Z1] - x[Z2]
         faults = self._faults_latched
         if cfg.stroke_limit_m > 0 and abs(stroke) > cfg.stroke_limit_m:
             faults |= Fault.OVERTRAVEL
         m = Measurement(
-            k, flags, int(faults),
-            seat_acceleration(self.model.Ca, x) + GRAVITY_M_S2 + cfg.accel_bias
-            + self._noise_sample(),
-            seat_acceleration(self.Cb, x) + GRAVITY_M_S2 + self._noise_sample(),
-            stroke, x[FA], u_applied,
+            k, flags, int(faults), seat, floor, stroke, d.actuator_force_n, u_applied,
             (x[0], x[1], x[2], x[3], x[4], x[5], x[6]) if cfg.state_block else None,
             tyre if cfg.state_block else None)
         self.tx.now_s = k * self.dt_s
@@ -348,29 +302,16 @@ class Emulator:
         self.c["measurements_tx"] += 1
 
     # ------------------------------------------------------------------ the step
-    def _select_u(self, k: int, tick_ns: int) -> float:
-        """Command applied over step k -> k+1 (fresh, held, or 0 by the watchdog).
-
-        ``tick_ns`` is the device time of the step [ns, monotonic]; the watchdog expires
-        ``--watchdog-ms`` after the newest accepted command frame was received.
-        """
-        j, u, passive = self._cmd
-        c = self.c
-        if j == k:
-            c["cmd_fresh"] += 1
-        else:
-            c["cmd_held"] += 1
-        stale = tick_ns - self._cmd_ns >= self.wd_ns
-        if stale and not self.tripped:
-            c["watchdog_trips"] += 1
-            self._tripped_at = (k, j)
-        was = self.tripped
-        self.tripped = stale
-        if stale or passive or j < 0:
-            c["passive_steps"] += 1
-            u = 0.0
-        if was != stale:
+    def _step(self, k: int) -> float:
+        """Step k -> k+1 with the command the device rules select (fresh, held, or 0 by
+        the watchdog); returns the u applied [-]."""
+        u, _why, _age = self.device.step(k, self.zeta(k))
+        r = self.rules
+        if r.timed_out and not self.tripped:
+            self._tripped_at = (k, r.j)
+        if r.timed_out != self.tripped:
             self._flags_changed = True
+        self.tripped = r.timed_out
         return u
 
     # ------------------------------------------------------------------ run
@@ -408,13 +349,11 @@ class Emulator:
         self._apply_rt()
         self.started = True
         _log(f"host ready on {self.link.describe()}; stepping")
-        import gc
-        gc.collect()
-        gc.freeze()
-        gc.disable()
+        freeze_gc()
         try:
             self._loop()
         finally:
+            import gc
             gc.enable()
         self._close()
         return 0
@@ -427,20 +366,15 @@ class Emulator:
                 _log(f"rt_priority {self.cfg.rt_priority} not applied: {exc}")
 
     def _loop(self) -> None:
-        m = self.model
-        Ad, Bd, Hd = m.Ad, m.Bd, m.Hd
-        x = equilibrium_state(self.zeta(0))
-        nxt = np.empty(7)
+        self.device.start(self.zeta(0))
         dt_ns = self.dt_ns
         c = self.c
         self._flags_changed = False
         grace_ns = int(round(self.cfg.command_grace_ms * 1e6))
         t0 = time.monotonic_ns()
-        self._t0_ns = t0
-        self._cmd_ns = t0                # the watchdog runs from the first sample
         k = 0
         u = 0.0
-        self._send_measurement(0, x, 0.0)
+        self._send_measurement(0, 0.0)
         self._send_status()
         next_status = t0 + int(_STATUS_PERIOD_S * 1e9)
         lockstep = self.cfg.lockstep
@@ -455,28 +389,25 @@ class Emulator:
                 self._faults_latched |= int(Fault.OVERRUN)
             if not lockstep:
                 self._drain()
-            if not lockstep and self._cmd[0] != k and grace_ns > 0:
+            if not lockstep and self.rules.j != k and grace_ns > 0:
                 # the answer to sample k is usually a fraction of a millisecond away (the
                 # simulator node waits the same way: one timing contract for both plants)
                 end = now + grace_ns
-                while self._cmd[0] != k and self.running:
+                while self.rules.j != k and self.running:
                     left = end - time.monotonic_ns()
                     if left <= 0:
                         break
                     self._drain(left * 1e-9)
             for i in range(n_steps):
-                u = self._select_u(k, t0 + (k + 1) * dt_ns)
-                plant_step(Ad, Bd, Hd, x, u, self.zeta(k), nxt)
-                x, nxt = nxt, x
+                u = self._step(k)
                 k += 1
-                c["steps"] += 1
                 if self.max_steps and k >= self.max_steps:
                     self.complete = True
                 if i < n_steps - 1 and not self.complete:
                     # an overrun's samples go out late, with their own counter: the
                     # record stays complete (as the simulator publishes them)
                     self.k = k
-                    self._send_measurement(k, x, u)
+                    self._send_measurement(k, u)
                 if self.complete:
                     break
             self.k = k
@@ -489,7 +420,7 @@ class Emulator:
                 else:
                     _log(f"watchdog cleared at sample {k}")
                 next_status = 0
-            self._send_measurement(k, x, u)
+            self._send_measurement(k, u)
             if now >= next_status:
                 self._send_status()
                 next_status = now + int(_STATUS_PERIOD_S * 1e9)
@@ -504,15 +435,15 @@ class Emulator:
         on without waiting, the watchdog counting device time, until a new command arrives."""
         self._drain()
         if self._silent_since is not None:
-            if self._cmd[0] == self._silent_since:
+            if self.rules.j == self._silent_since:
                 return time.monotonic_ns()
             self._silent_since = None
-        if self._cmd[0] != k:
+        if self.rules.j != k:
             end = time.monotonic_ns() + int(self.cfg.lockstep_wait_s * 1e9)
-            while self._cmd[0] != k and self.running:
+            while self.rules.j != k and self.running:
                 left = end - time.monotonic_ns()
                 if left <= 0:
-                    self._silent_since = self._cmd[0]
+                    self._silent_since = self.rules.j
                     self.c["lockstep_timeouts"] += 1
                     break
                 self._drain(min(left * 1e-9, 0.1))
@@ -530,7 +461,11 @@ class Emulator:
 
     def summary(self) -> dict:
         st = self.link.stats
-        out = dict(self.c, sample=self.k, sim_time_s=self.k * self.dt_s,
+        c = self.c
+        out = dict(c, sample=self.k, sim_time_s=self.k * self.dt_s,
+                   watchdog_trips=c["fail_passive_events"],
+                   cmd_fresh=c["steps"] - c["missed_steps"], cmd_held=c["missed_steps"],
+                   saturated=c["cmd_clamped"],
                    frames_rx=st.frames, frames_tx=st.frames_tx, send_errors=st.send_errors,
                    crc_errors=st.crc_errors,
                    bad_frames=st.bad_frames, version_errors=st.version_errors,

@@ -47,6 +47,7 @@ from seat_hardware.transport import (DEFAULT_PORT, SerialTransport, TransportErr
 from seat_common.interfaces import (APPLIED_FRESH, APPLIED_HELD, APPLIED_PASSIVE,
                                  CLOCK_QOS, CMD_NOTICE_PASSIVE, COMMAND_TIMEOUT_S, CONTROL_SUB,
                                  FRAME_BODY, FRAME_SEAT, RECORDED_PUB, STATE_JOINTS, TOPICS)
+from seat_sim.device import CommandRules, sample_of_stamp
 from seat_sim.params import TABLE1
 from seat_common.paramspec import RT_PARAMS, ParamSpec
 
@@ -54,6 +55,8 @@ from seat_common.node import (ERROR, LOCKSTEP_FLUSH_STEPS, OK, WARN, Diagnostics
                      StartupError, apply_rt_params, apply_rt_settings, declare_params,
                      flush_publishers, qos_profile, run_node)
 from seat_common.polling import PolledSubscription, SubscriptionWaiter
+from seat_common.loop import LatencyRing, freeze_gc
+from seat_common.messages import imu_message
 
 __all__ = ["DriverNode", "DRIVER_PARAMS", "RAW_TOPICS", "main"]
 
@@ -178,8 +181,8 @@ class DriverNode(Node):
         self.state_msg = JointState()
         self.state_msg.header.frame_id = cfg["frame_id"]
         self.state_msg.name = list(STATE_JOINTS)
-        self.imu_msg = self._make_imu(cfg["frame_id"])
-        self.floor_msg = self._make_imu(FRAME_BODY)
+        self.imu_msg = imu_message(cfg["frame_id"], cfg["accel_noise_std"])
+        self.floor_msg = imu_message(FRAME_BODY, cfg["accel_noise_std"])
         self.stroke_msg = JointState()
         self.stroke_msg.header.frame_id = FRAME_BODY
         self.stroke_msg.name = ["seat_stroke"]
@@ -199,18 +202,18 @@ class DriverNode(Node):
 
         self._stamp0_ns = 0
         self._k = -1              # newest published sample
-        self._k_first = 0
-        self._last_ref = -1       # sample of the newest accepted ROS command
+        # the device rules' command acceptance (seat_sim.device): the newest accepted ROS
+        # command answers sample rules.j; the device itself arbitrates what it applies
+        self.rules = CommandRules(self.timeout_steps, window=_LAT_RING)
         self._pub_wall = np.zeros(_LAT_RING, dtype=np.int64)
-        self.latency_ns = np.zeros(_LAT_RING, dtype=np.int64)
-        self.n_latency = 0
+        self.latency = LatencyRing(_LAT_RING)
         self.dev: Status | None = None
         self.dev_flags = 0
         self.dev_faults = 0
         self._faults_reported = 0
         self.c = dict(published=0, measurements=0, stale_samples=0, sample_gaps=0,
-                      device_restarts=0, unexpected_frames=0, cmd_received=0, cmd_nan=0,
-                      cmd_clamped=0, cmd_foreign=0, cmd_frame=0, cmd_late=0, cmd_sent=0,
+                      device_restarts=0, unexpected_frames=0, cmd_received=0,
+                      cmd_frame=0, cmd_sent=0,
                       cmd_withheld=0, force_limited=0, passive_sent=0, heartbeats=0,
                       stale_events=0, link_fault_events=0, link_lost_events=0,
                       hw_watchdog_events=0, hw_fault_events=0, lost_contact_steps=0,
@@ -235,15 +238,6 @@ class DriverNode(Node):
             f"{self.timeout_steps} samples, link timeout {cfg['link_timeout_s'] * 1e3:g} ms, "
             f"force limit {cfg['force_limit_n']:g} N")
 
-    def _make_imu(self, frame: str) -> Imu:
-        m = Imu()
-        m.header.frame_id = frame
-        m.orientation_covariance[0] = -1.0         # no orientation estimate
-        m.angular_velocity_covariance[0] = -1.0    # no gyro
-        var = self.cfg["accel_noise_std"] ** 2
-        m.linear_acceleration_covariance = [var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, var]
-        return m
-
     # ------------------------------------------------------------------ link out
     def _send(self, payload) -> bool:
         with self._tx_lock:
@@ -261,7 +255,7 @@ class DriverNode(Node):
                           and self._running else 0, 0, 0, st.frames, st.frames_tx,
                           st.crc_errors, st.bad_frames + st.version_errors, self.seq.lost,
                           self.seq.reordered, self.c["cmd_sent"], 0, 0,
-                          self.c["force_limited"], 0, self.c["cmd_foreign"]))
+                          self.c["force_limited"], 0, self.rules.counters["cmd_foreign"]))
         self.c["heartbeats"] += 1
 
     # ------------------------------------------------------------------ link quality
@@ -301,10 +295,7 @@ class DriverNode(Node):
             self._finish()
             return
         if cfg["freeze_gc"]:
-            import gc
-            gc.collect()
-            gc.freeze()
-            gc.disable()
+            freeze_gc()
         while self._running and not self._done:
             self._receive(0.005)
             self._check_link(time.monotonic())
@@ -423,8 +414,7 @@ class DriverNode(Node):
         k = m.sample
         if self._k < 0:
             self._stamp0_ns = self.get_clock().now().nanoseconds - k * self.dt_ns
-            self._k_first = k
-            self._last_ref = k - 1
+            self.rules.restart(k)
         elif k <= self._k:
             if self._k - k < _RESTART_BACK:
                 c["stale_samples"] += 1  # older than the newest published: drop
@@ -433,24 +423,23 @@ class DriverNode(Node):
             last = self._stamp0_ns + self._k * self.dt_ns
             self._stamp0_ns = max(self.get_clock().now().nanoseconds, last + self.dt_ns) \
                 - k * self.dt_ns
-            self._k_first = k
-            self._last_ref = k - 1
+            self.rules.restart(k)
         elif k > self._k + 1:
             c["sample_gaps"] += k - self._k - 1
         self._publish(k, m)
-        if k - 1 >= self._k_first:
+        if k - 1 >= self.rules.first:
             self._publish_applied(k - 1, m)
         self.last_meas = now
         self._device_flags(m.flags, m.faults)
         if m.flags & Flag.LOST_CONTACT:
             c["lost_contact_steps"] += 1
-        if k - self._last_ref >= self.timeout_steps:
+        if self.rules.age(k) >= self.timeout_steps:
             if not self.stale:
                 self.stale = True
                 c["stale_events"] += 1
                 self.diag.publish(
                     ERROR, f"stale command: no fresh {TOPICS.command} for "
-                    f"{(k - self._last_ref) * self.dt_s * 1e3:.1f} ms (timeout), commanding "
+                    f"{self.rules.age(k) * self.dt_s * 1e3:.1f} ms (timeout), commanding "
                     "passive (u = 0)", self._values())
             self._send_passive(k)
         else:
@@ -480,7 +469,7 @@ class DriverNode(Node):
         sec, nsec = divmod(self._stamp0_ns + j * self.dt_ns, 1_000_000_000)
         msg.header.stamp.sec = sec
         msg.header.stamp.nanosec = nsec
-        ref = self._last_ref
+        ref = self.rules.j
         if m.flags & (Flag.WATCHDOG | Flag.COMMANDED_PASSIVE) or not m.flags & Flag.ACTIVE:
             why = APPLIED_PASSIVE
         elif ref >= j:
@@ -489,7 +478,7 @@ class DriverNode(Node):
             why = APPLIED_HELD
         v = msg.vector
         v.x = float(why)
-        v.y = float(max(j - ref, 0) if ref >= self._k_first else -1)
+        v.y = float(max(j - ref, 0) if ref >= self.rules.first else -1)
         v.z = float(m.applied_u)
         self.pub_applied.publish(msg)
 
@@ -547,7 +536,7 @@ class DriverNode(Node):
             # _LOCKSTEP_LINK_S (a passive command sent earlier would reach the device as the
             # answer to its next sample)
             lockstep = self.pub_clock is not None
-            waiting = lockstep and self._last_ref < self._k and not self.stale
+            waiting = lockstep and self.rules.j < self._k and not self.stale
             limit = max(self.cfg["link_timeout_s"], _LOCKSTEP_LINK_S) if lockstep \
                 else self.cfg["link_timeout_s"]
             if age > limit and not waiting:
@@ -607,25 +596,11 @@ class DriverNode(Node):
             c["cmd_frame"] += 1      # not a command for this seat's frame
             return None
         s = msg.header.stamp
-        j, rem = divmod(s.sec * 1_000_000_000 + s.nanosec - self._stamp0_ns, self.dt_ns)
-        k = self._k
-        if k < 0 or rem != 0 or j < self._k_first or j > k or k - j >= _LAT_RING:
-            c["cmd_foreign"] += 1    # not computed from a state this driver published
-            return None
-        if j <= self._last_ref:
-            c["cmd_late"] += 1
-            return None
-        u = msg.vector.z
-        if not math.isfinite(u):
-            c["cmd_nan"] += 1
-            return None
-        if u > 1.0 or u < -1.0:
-            c["cmd_clamped"] += 1
-            u = 1.0 if u > 1.0 else -1.0
-        self._last_ref = j
-        self.latency_ns[self.n_latency % _LAT_RING] = received_ns - self._pub_wall[j % _LAT_RING]
-        self.n_latency += 1
-        return j, u
+        j = sample_of_stamp(s.sec * 1_000_000_000 + s.nanosec, self._stamp0_ns, self.dt_ns)
+        if not self.rules.offer(j, msg.vector.z, self._k):
+            return None                  # foreign, late or NaN: counted by the rules
+        self.latency.add(received_ns - self._pub_wall[j % _LAT_RING])
+        return j, self.rules.u
 
     def _forward(self, j: int, u: float) -> None:
         if self.link_fault or self.link_lost or self._done:
@@ -649,6 +624,9 @@ class DriverNode(Node):
         st = self.link.stats
         q = self.seq
         v = dict(self.c)
+        rc = self.rules.counters
+        v.update(cmd_nan=rc["cmd_nan"], cmd_clamped=rc["cmd_clamped"],
+                 cmd_foreign=rc["cmd_foreign"], cmd_late=rc["cmd_late"])
         v.update(frames_rx=st.frames, frames_tx=st.frames_tx, crc_errors=st.crc_errors,
                  version_errors=st.version_errors, bad_frames=st.bad_frames,
                  garbage_bytes=st.garbage_bytes, send_errors=st.send_errors,
@@ -665,11 +643,8 @@ class DriverNode(Node):
                 hw_cmd_fresh=d.cmd_fresh, hw_cmd_held=d.cmd_held,
                 hw_passive_steps=d.passive_steps, hw_saturated=d.saturated,
                 hw_overruns=d.overruns, hw_cmd_rejected=d.cmd_rejected)
-        n = min(self.n_latency, _LAT_RING) if latency else 0
-        if n:
-            lat = np.sort(self.latency_ns[:n]) * 1e-6
-            v["latency_p50_ms"] = float(lat[n // 2])
-            v["latency_p99_ms"] = float(lat[min(n - 1, int(0.99 * n))])
+        if latency:
+            v.update(self.latency.percentiles_ms())
         v["sim_time_s"] = max(self._k, 0) * self.dt_s
         return v
 
@@ -697,8 +672,8 @@ class DriverNode(Node):
             level, msg = WARN, (f"waiting for the actuator controller on "
                                 f"{self.link.describe()}" if self.dev is None else
                                 "waiting for the controller and subscribers")
-        elif (v["crc_errors"] or v["seq_lost"] or v["seq_reordered"] or c["cmd_nan"]
-              or c["cmd_foreign"] or c["cmd_frame"] or v["bad_frames"]):
+        elif (v["crc_errors"] or v["seq_lost"] or v["seq_reordered"] or v["cmd_nan"]
+              or v["cmd_foreign"] or c["cmd_frame"] or v["bad_frames"]):
             level, msg = WARN, "running; link errors or bad commands counted"
         else:
             level, msg = OK, "running"

@@ -25,22 +25,21 @@ from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from seat_common.deadline import wait_for_deadline
-from seat_sim.discrete import discretize
-from seat_common.interfaces import (APPLIED_CONFLICT, APPLIED_FRESH, APPLIED_HELD,
-                                 APPLIED_PASSIVE, APPLIED_REFUSED, CMD_NOTICE_PASSIVE,
-                                 COMMAND_TIMEOUT_S,
-                                 CLOCK_QOS, CONTROL_SUB, FRAME_SEAT, LOCKSTEP_SUB, RECORDED_PUB, ROAD_QOS,
-                                 STATE_JOINTS, TOPICS)
-from seat_sim.kernels import plant_step, seat_acceleration, warm_up
-from seat_sim.model import FA, Z1, Z1D, Z2, Z2D, Z3, Z3D, equilibrium_state
-from seat_sim.params import GRAVITY_M_S2, BusSeatParams
+from seat_common.interfaces import (CLOCK_QOS, CMD_NOTICE_PASSIVE, COMMAND_TIMEOUT_S,
+                                    CONTROL_SUB, FRAME_BODY, FRAME_SEAT, LOCKSTEP_SUB,
+                                    RECORDED_PUB, ROAD_QOS, STATE_JOINTS, TOPICS)
+from seat_common.loop import LatencyRing, freeze_gc
+from seat_common.messages import imu_message
+from seat_common.node import (ERROR, LOCKSTEP_FLUSH_S, LOCKSTEP_FLUSH_STEPS, OK, WARN,
+                              Diagnostics, apply_rt_params, declare_params, flush_publishers,
+                              qos_profile, run_node)
 from seat_common.paramspec import RT_PARAMS, ParamSpec
-from seat_sim.paramspec import PLANT_PARAMS
-
 from seat_common.polling import PolledSubscription, SubscriptionWaiter
-from seat_common.node import (ERROR, LOCKSTEP_FLUSH_S, LOCKSTEP_FLUSH_STEPS, OK, WARN, Diagnostics,
-                     StartupError, apply_rt_params, declare_params, flush_publishers,
-                     qos_profile, run_node)
+from seat_sim.device import WINDOW_SAMPLES, SeatDevice, sample_of_stamp
+from seat_sim.kernels import warm_up
+from seat_sim.model import FA, Z1, Z1D, Z2, Z2D, Z3, Z3D
+from seat_sim.params import BusSeatParams
+from seat_sim.paramspec import PLANT_PARAMS
 
 __all__ = ["SimNode", "SIM_PARAMS", "main"]
 
@@ -80,7 +79,7 @@ SIM_PARAMS = PLANT_PARAMS + (
 
 _ROAD_RING = 1 << 17  # samples of road kept (131 s at 1 kHz)
 _SAMPLE_HISTORY = 2000  # samples each 1 kHz publisher keeps for reliable readers (2 s)
-_LAT_RING = 1 << 14
+_LAT_RING = WINDOW_SAMPLES   # publish times kept: a command may answer one of these
 
 
 class SimNode(Node):
@@ -92,8 +91,12 @@ class SimNode(Node):
         self.params = BusSeatParams(**plant)
         self.dt_s = 1.0 / cfg["rate_hz"]
         self.dt_ns = int(round(1e9 * self.dt_s))
-        self.model = discretize(self.params, self.dt_s)
         self.timeout_steps = max(1, int(round(cfg["command_timeout_s"] / self.dt_s)))
+        self.device = SeatDevice(self.params, self.dt_s, self.timeout_steps,
+                                 accel_noise_std=cfg["accel_noise_std"],
+                                 accel_bias=cfg["accel_bias"], noise_seed=cfg["noise_seed"])
+        self.rules = self.device.rules
+        self.model = self.device.model
         self.max_steps = int(round(cfg["duration_s"] / self.dt_s)) if cfg["duration_s"] else 0
         warm_up()
 
@@ -128,36 +131,27 @@ class SimNode(Node):
         # road ring buffer, indexed by sample k
         self.road = np.zeros(_ROAD_RING)
         self.road_hi = -1          # highest road index received (contiguous from 0)
-        # command mailbox: (index of the state it answers, u); written by the executor thread
-        self._cmd = (-1, 0.0)
         self._stamp0_ns = 0
         self._k = -1
         self._pub_wall = np.zeros(_LAT_RING, dtype=np.int64)  # system-clock publish times
-        self.latency_ns = np.zeros(_LAT_RING, dtype=np.int64)
-        self.n_latency = 0
-        self.counters = dict(steps=0, published=0, missed_steps=0, overruns=0, overrun_steps=0,
-                             fail_passive_steps=0, fail_passive_events=0, road_late=0,
-                             cmd_received=0, cmd_nan=0, cmd_clamped=0, cmd_foreign=0,
-                             cmd_late=0, cmd_frame=0, lost_contact_steps=0,
-                             cmd_conflicts=0, conflict_steps=0, lockstep_timeouts=0,
-                             lockstep_flush_timeouts=0, cmd_notices=0)
-        self.fail_passive = False
+        self.latency = LatencyRing(_LAT_RING)
+        # the device's counters (steps, missed, fail-passive, refused commands, lost contact)
+        # and the node's own
+        self.counters = self.device.counters
+        self.counters.update(published=0, overruns=0, overrun_steps=0, road_late=0,
+                             cmd_received=0, cmd_frame=0, cmd_conflicts=0,
+                             lockstep_timeouts=0, lockstep_flush_timeouts=0, cmd_notices=0)
         # optional timing record, preallocated (no allocation in the loop)
         n_rec = self.max_steps + 2 if (cfg["timing_file"] and self.max_steps) else 0
         self.rec_wake_ns = np.zeros(n_rec, dtype=np.int64)   # loop wake time per state k
         self.rec_lat_ns = np.full(n_rec, -1, dtype=np.int64)  # command latency for state k
         self.state_msg = self._make_state_msg()
-        self.imu_msg = self._make_imu_msg()
-        self.floor_msg = self._make_imu_msg()
-        self.floor_msg.header.frame_id = "bus_body"
+        self.imu_msg = imu_message(cfg["frame_id"], cfg["accel_noise_std"])
+        self.floor_msg = imu_message(FRAME_BODY, cfg["accel_noise_std"])
         self.applied_msg = Vector3Stamped()
         self.applied_msg.header.frame_id = cfg["frame_id"]
-        self.n_refused = 0         # commands refused so far (NaN, foreign stamp, wrong frame)
         self.tyre_msg = WrenchStamped()
         self.tyre_msg.header.frame_id = "wheel"
-        self.rng = np.random.default_rng(cfg["noise_seed"])
-        self._noise = np.zeros(4096)
-        self._noise_i = 4096
         self.exit_code = 0
         self.finished = False
         self._running = True
@@ -174,15 +168,6 @@ class SimNode(Node):
         m = JointState()
         m.header.frame_id = self.cfg["frame_id"]
         m.name = list(STATE_JOINTS)
-        return m
-
-    def _make_imu_msg(self) -> Imu:
-        m = Imu()
-        m.header.frame_id = self.cfg["frame_id"]
-        m.orientation_covariance[0] = -1.0         # no orientation estimate
-        m.angular_velocity_covariance[0] = -1.0    # no gyro in this stand-in
-        var = self.cfg["accel_noise_std"] ** 2
-        m.linear_acceleration_covariance = [var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, var]
         return m
 
     # ---------------------------------------------------------------- callbacks
@@ -219,33 +204,16 @@ class SimNode(Node):
             return
         if msg.header.frame_id != self.cfg["frame_id"]:
             c["cmd_frame"] += 1     # not a command for this seat's frame
-            self.n_refused += 1
+            self.rules.refused += 1
             return
         s = msg.header.stamp
-        rel = s.sec * 1_000_000_000 + s.nanosec - self._stamp0_ns
-        j, rem = divmod(rel, self.dt_ns)
-        k = self._k
-        if rem != 0 or j < 0 or j > k or k - j >= _LAT_RING:
-            c["cmd_foreign"] += 1   # not computed from a state this plant published
-            self.n_refused += 1
+        j = sample_of_stamp(s.sec * 1_000_000_000 + s.nanosec, self._stamp0_ns, self.dt_ns)
+        if not self.rules.offer(j, msg.vector.z, self._k):
             return
-        if j <= self._cmd[0]:
-            c["cmd_late"] += 1      # older than the one we hold (reordered / duplicate)
-            return
-        u = msg.vector.z
-        if not math.isfinite(u):
-            c["cmd_nan"] += 1
-            self.n_refused += 1
-            return
-        if u > 1.0 or u < -1.0:
-            c["cmd_clamped"] += 1
-            u = 1.0 if u > 1.0 else -1.0
-        self._cmd = (j, u)
         lat = received_ns - self._pub_wall[j % _LAT_RING]
         if j < self.rec_lat_ns.shape[0]:
             self.rec_lat_ns[j] = lat
-        self.latency_ns[self.n_latency % _LAT_RING] = lat
-        self.n_latency += 1
+        self.latency.add(lat)
 
     def _check_command_publishers(self) -> None:
         """Two publishers on the command topic must not fight over the seat: while more than
@@ -299,14 +267,8 @@ class SimNode(Node):
         time.sleep(0.2)  # let the last discovery handshakes settle before the first sample
         self.get_logger().info("graph complete: stepping")
         if self.cfg["freeze_gc"]:
-            import gc
-            gc.collect()
-            gc.freeze()
-            gc.disable()
-        self._x = equilibrium_state(self.road[0])
-        self._nxt = np.empty(7)
-        self._u_held = 0.0
-        self._refused_seen = 0
+            freeze_gc()
+        self.device.start(self.road[0])
         waiter = SubscriptionWaiter(self, [self.cmd_sub])
         if self.cfg["lockstep"]:
             self._run_lockstep(waiter)
@@ -324,7 +286,7 @@ class SimNode(Node):
         k = 0
         if self.rec_wake_ns.shape[0]:
             self.rec_wake_ns[0] = t0
-        self._publish(0, self._x, self.road[0], self.model.Ca, t0)
+        self._publish(0, self.road[0])
         while self._running:
             now, n_steps = wait_for_deadline(t0 + (k + 1) * dt_ns, dt_ns)
             if k + 1 < self.rec_wake_ns.shape[0]:
@@ -333,7 +295,7 @@ class SimNode(Node):
                 c["overruns"] += 1
                 c["overrun_steps"] += n_steps - 1
             self._take_commands()
-            if self._cmd[0] != k and grace_s > 0.0:
+            if self.rules.j != k and grace_s > 0.0:
                 waiter.wait(grace_s)       # the answer to state k is usually microseconds away
                 self._take_commands()
             for _ in range(n_steps):
@@ -360,16 +322,16 @@ class SimNode(Node):
         k = 0
         silent = False
         self._publish_clock(0)
-        self._publish(0, self._x, self.road[0], self.model.Ca, t0)
+        self._publish(0, self.road[0])
         while self._running:
             if k > self.road_hi:                        # the road node is behind: wait
                 deadline = time.monotonic() + wait_s
                 while k > self.road_hi and self._running and time.monotonic() < deadline:
                     time.sleep(0.0005)
             self._take_commands()
-            if not silent and self._cmd[0] != k:
+            if not silent and self.rules.j != k:
                 deadline = time.monotonic() + wait_s
-                while self._cmd[0] != k and self._running:
+                while self.rules.j != k and self._running:
                     left = deadline - time.monotonic()
                     if left <= 0.0:
                         silent = True
@@ -377,7 +339,7 @@ class SimNode(Node):
                         break
                     waiter.wait(min(left, 0.1))
                     self._take_commands()
-            elif silent and self._cmd[0] == k:
+            elif silent and self.rules.j == k:
                 silent = False
             if not self._running:
                 break
@@ -400,53 +362,24 @@ class SimNode(Node):
             f"{n}={v}" for n, v in self.counters.items()))
 
     def _step(self, k: int, t0_ns: int) -> int:
-        """Step k -> k+1 with the command the rules select; publish the record and state k+1.
-        Returns k + 1."""
+        """Step k -> k+1 with the command the device's rules select; publish the record and
+        state k+1. Returns k + 1."""
         c = self.counters
-        j, u = self._cmd
-        refused = self.n_refused != self._refused_seen
-        self._refused_seen = self.n_refused
-        u_held = self._u_held
-        if j == k:                       # fresh: computed from state k
-            u_held = u
-            self.fail_passive = False
-            why = APPLIED_FRESH
-        else:
-            c["missed_steps"] += 1
-            if k - j >= self.timeout_steps:   # stale (or never received): passive
-                if not self.fail_passive:
-                    self.fail_passive = True
-                    c["fail_passive_events"] += 1
-                    self._report_fail_passive(k - j if j >= 0 else k)
-                u_held = 0.0
-                c["fail_passive_steps"] += 1
-                why = APPLIED_PASSIVE
-            elif j >= 0:                 # hold the last command
-                u_held = u
-                why = APPLIED_REFUSED if refused else APPLIED_HELD
-            else:                        # nothing received yet: u = 0
-                why = APPLIED_PASSIVE
-        if self.cmd_conflict:
-            u_held = 0.0
-            c["conflict_steps"] += 1
-            why = APPLIED_CONFLICT
-        self._u_held = u_held
-        # the plant's own record of what it applies over step k -> k+1
-        self._publish_applied(k, u_held, why, k - j if j >= 0 else -1)
         if k > self.road_hi:
             c["road_late"] += 1
             zeta = self.road[self.road_hi % _ROAD_RING] if self.road_hi >= 0 else 0.0
         else:
             zeta = self.road[k % _ROAD_RING]
-        m = self.model
-        plant_step(m.Ad, m.Bd, m.Hd, self._x, u_held, zeta, self._nxt)
-        self._x, self._nxt = self._nxt, self._x
+        events = c["fail_passive_events"]
+        u, why, age = self.device.step(k, zeta, conflict=bool(self.cmd_conflict))
+        if c["fail_passive_events"] != events:
+            self._report_fail_passive(age if age >= 0 else k)
+        # the plant's own record of what it applied over step k -> k+1
+        self._publish_applied(k, u, why, age)
         k += 1
-        c["steps"] += 1
         # every sample is published, also those of an overrun (late, with their own stamps),
         # so the sensor record stays complete and uniform
-        zeta_k = self.road[min(k, max(self.road_hi, 0)) % _ROAD_RING]
-        self._publish(k, self._x, zeta_k, m.Ca, t0_ns + k * self.dt_ns)
+        self._publish(k, self.road[min(k, max(self.road_hi, 0)) % _ROAD_RING])
         return k
 
     def _publish_clock(self, k: int) -> None:
@@ -456,31 +389,23 @@ class SimNode(Node):
                                                   1_000_000_000)
         self.pub_clock.publish(clk)
 
-    def _publish(self, k: int, x: np.ndarray, zeta: float, Ca, t_mono_ns: int) -> None:
+    def _publish(self, k: int, zeta: float) -> None:
+        """Sample k: the sensors of the current state over road elevation zeta [m]."""
         self._k = k
-        total_ns = self._stamp0_ns + k * self.dt_ns
-        sec, nsec = divmod(total_ns, 1_000_000_000)
+        x = self.device.x
+        a, af, _stroke, tyre_dyn = self.device.sample(zeta)
+        sec, nsec = divmod(self._stamp0_ns + k * self.dt_ns, 1_000_000_000)
         st = self.state_msg
         st.header.stamp.sec = sec
         st.header.stamp.nanosec = nsec
-        tyre_dyn = -self.params.k3 * (x[Z3] - zeta)
         st.position = [x[Z1], x[Z2], x[Z3]]
         st.velocity = [x[Z1D], x[Z2D], x[Z3D]]
         st.effort = [x[FA], 0.0, tyre_dyn]
         imu = self.imu_msg
         imu.header.stamp = st.header.stamp
-        a = seat_acceleration(Ca, x) + GRAVITY_M_S2 + self.cfg["accel_bias"]
+        imu.linear_acceleration.z = a
         fl = self.floor_msg
         fl.header.stamp = st.header.stamp
-        af = seat_acceleration(self.model.Cb, x) + GRAVITY_M_S2
-        if self.cfg["accel_noise_std"] > 0.0:
-            if self._noise_i + 2 > self._noise.shape[0]:
-                self._noise = self.rng.normal(0.0, self.cfg["accel_noise_std"], 4096)
-                self._noise_i = 0
-            a += self._noise[self._noise_i]
-            af += self._noise[self._noise_i + 1]
-            self._noise_i += 2
-        imu.linear_acceleration.z = a
         fl.linear_acceleration.z = af
         # the accelerometers first, the state last: whoever answers the state finds the
         # sensor samples of the same step already delivered
@@ -493,8 +418,6 @@ class SimNode(Node):
         self._pub_wall[k % _LAT_RING] = time.time_ns()   # latency is measured from here
         self.pub_state.publish(st)
         self.counters["published"] += 1
-        if self.params.static_tyre_force_n + tyre_dyn <= 0.0:
-            self.counters["lost_contact_steps"] += 1
 
     def _publish_applied(self, k: int, u: float, why: int, age_steps: int) -> None:
         """/seat/applied for step k -> k+1: stamp of state k, u [-], reason code, age [steps]."""
@@ -517,17 +440,13 @@ class SimNode(Node):
 
     def _publish_diagnostics(self) -> None:
         c = self.counters
-        n = min(self.n_latency, _LAT_RING)
         values = dict(c)
-        if n:
-            lat = np.sort(self.latency_ns[:n]) * 1e-6
-            values["latency_p50_ms"] = float(lat[n // 2])
-            values["latency_p99_ms"] = float(lat[min(n - 1, int(0.99 * n))])
+        values.update(self.latency.percentiles_ms())
         values["sim_time_s"] = max(self._k, 0) * self.dt_s
         if self.cmd_conflict:
             level, msg = ERROR, (f"several publishers on {TOPICS.command} ({self.cmd_conflict})"
                                  ": applying u = 0")
-        elif self.fail_passive:
+        elif self.rules.fail_passive:
             level, msg = ERROR, (f"stale command: no fresh {TOPICS.command}; applying u = 0 "
                                  "(fail-passive)")
         elif self._k < 0:
