@@ -5,7 +5,8 @@ File format (see ``docs/road.md``):
 * two columns per row, ``distance_m`` then ``elevation_m``, both in metres;
 * cells separated by a comma (``0.25,0.0012``) or by blanks/tabs (``0.25  0.0012``);
 * an optional header: the first non-blank line is skipped when none of its cells is a number;
-* blank lines and lines starting with ``#`` are ignored;
+* blank lines and lines starting with ``#`` are ignored; a UTF-8 byte-order mark is not data
+  (the parsing is :mod:`seat_common.csvtable`'s, shared with the accelerometer logs);
 * distances strictly increasing (they need not be uniform), at least 2 rows, every value
   finite, and ``|elevation| <= max_abs_elevation_m`` (1 m by default: a larger value is
   almost certainly a unit error such as millimetres).
@@ -24,6 +25,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from seat_common.csvtable import (CsvColumnsError, CsvFileError, CsvValueError,
+                                  read_csv_table)
+
 from .errors import RoadError
 
 __all__ = ["MeasuredRoad", "PAST_END_MODES"]
@@ -31,19 +35,10 @@ __all__ = ["MeasuredRoad", "PAST_END_MODES"]
 #: Accepted values of ``past_end``.
 PAST_END_MODES: tuple[str, ...] = ("raise", "hold")
 _END_TOL_M = 1e-9
-
-
-def _cells(line: str) -> list[str]:
-    if "," in line:
-        return [c.strip() for c in line.split(",")]
-    return line.split()
-
-
-def _as_number(cell: str) -> float | None:
-    try:
-        return float(cell)
-    except ValueError:
-        return None
+#: CsvFileError.reason -> how the problem reads after "road CSV 'path' " ({} = OS message)
+_FILE_PROBLEM = {"missing": "not found", "directory": "is a directory, not a file",
+                 "permission": "cannot be read: {}", "encoding": "is not a UTF-8 text file",
+                 "os": "cannot be read: {}"}
 
 
 class MeasuredRoad:
@@ -145,40 +140,17 @@ class MeasuredRoad:
         """
         name = os.fspath(path)
         try:
-            with open(name, encoding="utf-8-sig") as fh:
-                text = fh.read()
-        except FileNotFoundError:
-            raise RoadError(f"road CSV {name!r} not found") from None
-        except IsADirectoryError:
-            raise RoadError(f"road CSV {name!r} is a directory, not a file") from None
-        except UnicodeDecodeError:
-            raise RoadError(f"road CSV {name!r} is not a UTF-8 text file") from None
-        except OSError as exc:
-            raise RoadError(f"road CSV {name!r} cannot be read: {exc.strerror}") from None
-        xs: list[float] = []
-        zs: list[float] = []
-        lines: list[int] = []
-        first = True
-        for lineno, raw in enumerate(text.splitlines(), start=1):
-            line = raw.strip()
-            if not line or line.startswith("#"):
-                continue
-            cells = _cells(line)
-            values = [_as_number(c) for c in cells]
-            if first:
-                first = False
-                if all(v is None for v in values):
-                    continue  # header
-            if len(cells) != 2:
-                raise RoadError(f"{name} line {lineno}: expected 2 columns (distance m, "
-                                f"elevation m), got {len(cells)}")
-            for col, (cell, v) in enumerate(zip(cells, values), start=1):
-                if v is None:
-                    raise RoadError(f"{name} line {lineno}: non-numeric cell {cell!r} in "
-                                    f"column {col}")
-            xs.append(values[0])  # type: ignore[arg-type]
-            zs.append(values[1])  # type: ignore[arg-type]
-            lines.append(lineno)
+            table = read_csv_table(name, columns=2)
+        except CsvFileError as exc:
+            what = _FILE_PROBLEM[exc.reason].format(exc.detail)
+            raise RoadError(f"road CSV {name!r} {what}") from None
+        except CsvColumnsError as exc:
+            raise RoadError(f"{name} line {exc.line}: expected 2 columns (distance m, "
+                            f"elevation m), got {exc.found}") from None
+        except CsvValueError as exc:
+            raise RoadError(str(exc)) from None
+        xs, zs = table.data[:, 0], table.data[:, 1]
+        lines = table.lines
         road = cls.__new__(cls)
         road._init(xs, zs, past_end, max_abs_elevation_m, name, lines)
         return road

@@ -5,8 +5,10 @@ Format
 * Two columns per row: time [s], vertical acceleration [m/s^2].
 * Separated by a comma, or by whitespace (spaces or tabs); a comma-separated row may also have
   spaces around the comma.
-* An optional header row: the first non-blank, non-comment line is a header if it does not
-  parse as numbers. Blank lines and lines starting with ``#`` are ignored everywhere.
+* An optional header row: the first non-blank, non-comment line is a header if none of its
+  cells is a number. Blank lines and lines starting with ``#`` are ignored everywhere; a UTF-8
+  byte-order mark is not data. (The parsing is :mod:`seat_common.csvtable`'s, shared with the
+  measured road CSVs.)
 
 Validation (each problem raises :class:`~seat_control.errors.ComfortInputError` with a one-line
 message naming the file, the problem and, where it applies, the line number):
@@ -31,6 +33,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from seat_common.csvtable import (CsvColumnsError, CsvFileError, CsvValueError,
+                                  read_csv_table)
+
 from ..errors import ComfortInputError
 from .metrics import TAU_S
 from .weighting import MIN_FS_HZ
@@ -43,6 +48,10 @@ STEP_TOLERANCE = 0.01
 MIN_SAMPLES = 50
 #: Shortest record accepted [s] (one running-RMS window).
 MIN_DURATION_S = TAU_S
+#: CsvFileError.reason -> how the problem reads after "path: " ({} = OS message)
+_FILE_PROBLEM = {"missing": "file not found", "directory": "is a directory, not a CSV file",
+                 "permission": "permission denied", "encoding": "not a text (UTF-8) CSV file",
+                 "os": "cannot be read ({})"}
 
 
 class AccelLog(NamedTuple):
@@ -58,12 +67,6 @@ class AccelLog(NamedTuple):
     time_s: np.ndarray
     accel_m_s2: np.ndarray
     fs_hz: float
-
-
-def _split(line: str) -> list[str]:
-    if "," in line:
-        return [field.strip() for field in line.split(",")]
-    return line.split()
 
 
 def read_accel_csv(path) -> AccelLog:
@@ -85,57 +88,30 @@ def read_accel_csv(path) -> AccelLog:
     """
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8-sig")   # a byte-order mark is not data
-    except FileNotFoundError:
-        raise ComfortInputError(f"{p}: file not found") from None
-    except IsADirectoryError:
-        raise ComfortInputError(f"{p}: is a directory, not a CSV file") from None
-    except PermissionError:
-        raise ComfortInputError(f"{p}: permission denied") from None
-    except UnicodeDecodeError:
-        raise ComfortInputError(f"{p}: not a text (UTF-8) CSV file") from None
-    except OSError as exc:
-        raise ComfortInputError(f"{p}: cannot be read ({exc.strerror or exc})") from None
+        table = read_csv_table(p, columns=2)
+    except CsvFileError as exc:
+        raise ComfortInputError(f"{p}: {_FILE_PROBLEM[exc.reason].format(exc.detail)}") from None
+    except CsvColumnsError as exc:
+        raise ComfortInputError(
+            f"{p}: line {exc.line}: expected 2 columns (time s, acceleration m/s^2), "
+            f"found {exc.found}") from None
+    except CsvValueError as exc:
+        raise ComfortInputError(
+            f"{p}: line {exc.line}: value {exc.value!r} is not a number") from None
+    t, a = table.data[:, 0].copy(), table.data[:, 1].copy()   # [s], [m/s^2]
+    lines = table.lines
+    bad = np.flatnonzero(~(np.isfinite(t) & np.isfinite(a)))
+    if bad.size:
+        k = bad[0]
+        raise ComfortInputError(
+            f"{p}: line {lines[k]}: non-finite value ({float(t[k])!r}, {float(a[k])!r})")
 
-    times: list[float] = []
-    accels: list[float] = []
-    lines: list[int] = []
-    seen_first = False
-    for lineno, raw in enumerate(text.splitlines(), start=1):
-        line = raw.strip()
-        if not line or line.startswith("#"):
-            continue
-        fields = _split(line)
-        try:
-            values = [float(f) for f in fields]
-        except ValueError:
-            if not seen_first:  # header row
-                seen_first = True
-                continue
-            bad = next(f for f in fields if not _is_float(f))
-            raise ComfortInputError(
-                f"{p}: line {lineno}: value {bad!r} is not a number") from None
-        seen_first = True
-        if len(values) != 2:
-            raise ComfortInputError(
-                f"{p}: line {lineno}: expected 2 columns (time s, acceleration m/s^2), "
-                f"found {len(values)}")
-        t, acc = values
-        if not (math.isfinite(t) and math.isfinite(acc)):
-            raise ComfortInputError(
-                f"{p}: line {lineno}: non-finite value ({fields[0]}, {fields[1]})")
-        times.append(t)
-        accels.append(acc)
-        lines.append(lineno)
-
-    n = len(times)
+    n = t.size
     if n == 0:
         raise ComfortInputError(f"{p}: no data rows (expected time s, acceleration m/s^2)")
     if n < MIN_SAMPLES:
         raise ComfortInputError(
             f"{p}: too few samples: {n} rows, need at least {MIN_SAMPLES} for the Wk weighting")
-    t = np.asarray(times)
-    a = np.asarray(accels)
     dt = np.diff(t)
     nonpos = np.nonzero(dt <= 0.0)[0]
     if nonpos.size:
@@ -161,11 +137,3 @@ def read_accel_csv(path) -> AccelLog:
             f"{p}: too few samples: {n} rows = {n / fs:g} s at {fs:g} Hz, need at least "
             f"{MIN_DURATION_S:g} s ({math.ceil(MIN_DURATION_S * fs)} samples)")
     return AccelLog(p, t, a, fs)
-
-
-def _is_float(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
