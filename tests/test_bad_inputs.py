@@ -58,12 +58,12 @@ CASES = [
      "ERROR: road_profile: parameter speed_kmh: Invalid parameter value (-3.0) for parameter. "
      "Reason: Parameter speed_kmh out of range Min: 0.0, Max: 300.0, value: -3.0: speed_kmh"),
     ("param-recorder-size", _node(REC, "-p", "max_bag_size:=-5", "-p", "bag_dir:={run}"), 2,
-     "ERROR: parameter max_bag_size: Invalid parameter value (-5) for parameter. Reason: "
-     "Parameter max_bag_size out of range. Min: 0, Max: 4611686018427387904, value: -5: "
-     "max_bag_size (split files at this size [bytes]; 0: never, else at least 1024)"),
+     "ERROR: recorder: parameter max_bag_size: Invalid parameter value (-5) for parameter. "
+     "Reason: Parameter max_bag_size out of range. Min: 0, Max: 4611686018427387904, "
+     "value: -5: max_bag_size"),
     ("param-recorder-topic", _node(REC, "-p", "topics:=[seat/imu]", "-p", "bag_dir:={run}"),
-     2, "ERROR: topics entry 'seat/imu': the topic must be an absolute name like '/seat/imu' "
-        "(optionally ':pkg/msg/Type')"),
+     2, "ERROR: recorder: topics entry 'seat/imu': the topic must be an absolute name like "
+        "'/seat/imu' (optionally ':pkg/msg/Type')"),
     # ---- params files (seatstack run --params)
     ("params-unknown-key", CLI + ["run", "--bag", "{run}", "--params", "{d}/key.yaml"], 2,
      "ERROR: params file '{d}/key.yaml': unknown parameter 'gain' for node lqr_controller "
@@ -213,7 +213,8 @@ def _run_case(root: Path, case) -> dict:
     _inputs(d)
     run = d / "run"
     args = [a.replace("{d}", str(d)).replace("{run}", str(run)) for a in argv]
-    p = subprocess.run(args, capture_output=True, text=True, timeout=180, cwd=d,
+    # a generous bound: it catches a hang, not a slow start on a loaded machine
+    p = subprocess.run(args, capture_output=True, text=True, timeout=900, cwd=d,
                        env=dict(os.environ))
     return {"rc": p.returncode, "stderr": p.stderr, "stdout": p.stdout, "d": d, "run": run,
             "left": _processes_naming(d)}
@@ -238,7 +239,7 @@ def _processes_naming(marker: Path) -> list[str]:
 def results(tmp_path_factory):
     root = tmp_path_factory.mktemp("bad_inputs")
     cases = CASES + ARGPARSE_CASES
-    with ThreadPoolExecutor(max_workers=4) as pool:
+    with ThreadPoolExecutor(max_workers=2) as pool:     # 2 cores
         done = list(pool.map(lambda c: _run_case(root, c), cases))
     return {c[0]: r for c, r in zip(cases, done)}
 

@@ -312,3 +312,62 @@ def test_recorder_refuses_a_non_empty_bag_dir(procs, tmp_path):
     assert code == 2
     assert "ERROR: " in err and "not empty" in err and "Traceback" not in err
     assert (bag_dir / "used_0.mcap").read_bytes() == b"recorded data"
+
+
+#: boundary values of the recorder's numeric parameters (ints for the float ones too: a
+#: params file or ``-p max_bag_duration:=1`` gives an integer)
+BOUNDARIES = [("max_bag_size", v) for v in (-1, 0, 1, 1023, 1024)] + [
+    ("max_bag_duration", v) for v in (-0.5, 0.0, 0.5, 1)] + [
+    ("chunk_duration", v) for v in (0.0, 0.0005, 0.001, 0.5, 1)]
+
+
+def test_node_and_launcher_accept_the_same_recorder_parameters(tmp_path):
+    """The launcher validates a params file with the recorder's specs before anything starts
+    (``build_params``); the node must accept exactly what the launcher accepts, and its
+    declared descriptors must be those specs (read-only, same ranges)."""
+    import rclpy
+
+    from seatstack.launch.graph import NODES, RunOptions, build_params, node_specs
+    from seatstack.nodes.recorder_node import RecorderNode
+
+    specs = node_specs(next(n for n in NODES if n.name == "recorder"))
+    context = rclpy.Context()
+    rclpy.init(context=context, args=["recorder_probe"])
+    disagree, verdicts = [], []
+    try:
+        for i, (name, value) in enumerate([(None, None)] + BOUNDARIES):
+            params = {} if name is None else {name: value}
+            try:
+                build_params(RunOptions(extra={"recorder": params}))
+                launcher = "accepts"
+            except ValueError as exc:
+                launcher = f"rejects ({exc})"
+            cli = ["--ros-args", "-p", f"bag_dir:={tmp_path / f'bag{i}'}",
+                   "-p", "topics:=['/probe/none']"]
+            if name is not None:
+                cli += ["-p", f"{name}:={value}"]
+            try:
+                node = RecorderNode(context=context, cli_args=cli)
+            except ValueError as exc:
+                verdict = f"rejects ({exc})"
+            else:
+                verdict = "accepts"
+                if name is None:       # the defaults: compare the declared descriptors
+                    for spec in specs:
+                        d = node.describe_parameter(spec.name)
+                        ranges = list(d.floating_point_range) + list(d.integer_range)
+                        got = (ranges[0].from_value if ranges else None,
+                               ranges[0].to_value if ranges and spec.hi is not None else None)
+                        if not d.read_only or got != (spec.lo, spec.hi):
+                            disagree.append(f"{spec.name}: launcher range {spec.lo}..{spec.hi}"
+                                            f", node declares {got[0]}..{got[1]}"
+                                            f"{'' if d.read_only else ', not read-only'}")
+                node.close()
+                node.destroy_node()
+            verdicts.append(f"{name}={value!r}: launcher {launcher}, node {verdict}")
+            if launcher.startswith("accepts") != verdict.startswith("accepts"):
+                disagree.append(verdicts[-1])
+    finally:
+        rclpy.shutdown(context=context)
+    print("\n".join(verdicts))
+    assert not disagree, "launcher and node disagree:\n" + "\n".join(disagree)

@@ -72,6 +72,7 @@ def declare_params(node: Node, specs: Iterable[ParamSpec],
     """
     specs = tuple(specs)
     dynamic = set(dynamic)
+    _accept_integers_for_floats(node, specs)
     out = {}
     for spec in specs:
         default = list(spec.default) if isinstance(spec.default, tuple) else spec.default
@@ -100,6 +101,23 @@ def declare_params(node: Node, specs: Iterable[ParamSpec],
     check_unknown_overrides(node, specs)
     node.add_on_set_parameters_callback(lambda params: reject_invalid(node, specs, params))
     return out
+
+
+def _accept_integers_for_floats(node: Node, specs: tuple[ParamSpec, ...]) -> None:
+    """Let an integer override (``-p duration_s:=20``, ``20`` in a params file) set a float
+    parameter, as the launcher's validation does: rclpy refuses it for a parameter declared
+    from a float default ("expecting type 'DOUBLE'"). Each such override becomes a float
+    before it is declared. This rewrites ``Node._parameter_overrides``, the rclpy internal
+    that :func:`check_unknown_overrides` reads too (its seam test: tests/test_layers.py)."""
+    from rclpy.parameter import Parameter
+    overrides = getattr(node, "_parameter_overrides", None)
+    if overrides is None:
+        raise RuntimeError("rclpy changed: Node._parameter_overrides is gone; update "
+                           "seat_common.node._accept_integers_for_floats")
+    for spec in specs:
+        p = overrides.get(spec.name)
+        if spec.kind is float and p is not None and p.type_ == Parameter.Type.INTEGER:
+            overrides[spec.name] = Parameter(spec.name, Parameter.Type.DOUBLE, float(p.value))
 
 
 def reject_invalid(node: Node, specs, params) -> SetParametersResult:

@@ -20,6 +20,9 @@ from seat_sim.params import BusSeatParams
 from seat_common.paramspec import ParamSpec, ParamSpecError, validate_value
 
 from ..errors import LaunchError
+# the recorder's specs live with the node (rclpy-free module); RECORDER_PARAMS re-exported
+from ..nodes.recorder_params import RECORDER_PARAMS  # noqa: F401
+from ..nodes.recorder_params import check_params as check_recorder_params
 
 #: an absolute ROS namespace: /token[/token...], tokens [A-Za-z_][A-Za-z0-9_]*
 _NAMESPACE = re.compile(r"(/[A-Za-z_][A-Za-z0-9_]*)+/?")
@@ -38,7 +41,8 @@ class NodeSpec:
 
 
 NODES = (
-    NodeSpec("recorder", "seatstack.nodes.recorder_node", "seatstack.launch.graph:RECORDER_PARAMS"),
+    NodeSpec("recorder", "seatstack.nodes.recorder_node",
+             "seatstack.nodes.recorder_params:RECORDER_PARAMS"),
     NodeSpec("comfort_monitor", "seat_control.nodes.comfort_monitor_node",
              "seat_control.nodes.comfort_monitor_node:MONITOR_PARAMS"),
     NodeSpec("lqr_controller", "seat_control.nodes.controller_node",
@@ -60,17 +64,6 @@ def graph_nodes(plant: str = "sim") -> tuple[NodeSpec, ...]:
         return tuple(n for n in NODES if n.name not in ("seat_sim", "road_profile")) + (
             DRIVER_NODE,)
     return NODES
-
-
-#: The recorder's parameters (it declares them itself; listed here to validate params files).
-RECORDER_PARAMS = (
-    ParamSpec("bag_dir", "", "bag directory to create (must not exist or be empty)"),
-    ParamSpec("topics", ["x"], "topics to record ('/name' or '/name:pkg/msg/Type')"),
-    ParamSpec("max_bag_size", 0, "split files at this size (0 = never)", "bytes", lo=0),
-    ParamSpec("max_bag_duration", 0.0, "split files after this much data (0 = never)", "s",
-              lo=0.0),
-    ParamSpec("chunk_duration", 0.5, "longest span of data held in memory", "s", lo=0.001),
-)
 
 
 def node_specs(node: NodeSpec) -> tuple[ParamSpec, ...]:
@@ -259,6 +252,10 @@ def build_params(opt: RunOptions) -> dict[str, dict]:
                 BusSeatParams(**plant)
             except ValueError as exc:
                 raise LaunchError(f"{node}: {exc}") from None
+    try:                                 # what the recorder's specs cannot say (as the node)
+        check_recorder_params(merged["recorder"], "recorder")
+    except ParamSpecError as exc:
+        raise LaunchError(str(exc)) from None
     if opt.lockstep:
         # every node but the plant, which owns /clock, follows the simulated clock (the
         # road node's section is inert with --plant driver: the emulator has the road)

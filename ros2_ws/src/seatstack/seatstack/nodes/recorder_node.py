@@ -6,17 +6,22 @@ Run it as a process::
         -p topics:="['/seat/imu', '/seat/state:sensor_msgs/msg/JointState']"
     python -m seatstack.nodes.recorder_node --ros-args -p bag_dir:=... -p topics:="[...]"
 
-Parameters (all read-only for the life of the bag):
+Parameters (all read-only for the life of the bag), declared from
+:data:`seatstack.nodes.recorder_params.RECORDER_PARAMS`, the specs the launcher validates
+params files with, and checked by its ``check_params`` as the launcher does:
 
 - ``bag_dir`` (string): bag directory to create; it must not exist or be empty. Empty:
   ``bags/rosbag2_YYYY_MM_DD-HH_MM_SS``.
 - ``topics`` (string array): ``/name`` (type taken from the graph) or ``/name:pkg/msg/Type``
-  (type checked against the graph). Empty: every topic that has a publisher, as
-  ``ros2 bag record -a``.
-- ``max_bag_size`` (integer, bytes): split files at this size; 0 = never (else >= 1024).
-- ``max_bag_duration`` (seconds): split files after this much data; 0 = never.
-- ``chunk_duration`` (seconds): the longest span of data held in memory, so the most a
-  SIGKILL can lose (default 0.5 s).
+  (type checked against the graph). ``['*']`` (the default) or ``[]``: every topic that has
+  a publisher, as ``ros2 bag record -a``.
+- ``max_bag_size`` (integer, bytes): split files at this size; 0 = never, else >= 1024.
+- ``max_bag_duration`` (seconds, >= 0): split files after this much data; 0 = never.
+- ``chunk_duration`` (seconds, >= 0.001): the longest span of data held in memory, so the
+  most a SIGKILL can lose (default 0.5 s).
+
+An integer is accepted for the two durations (``-p max_bag_duration:=60``). A bad value:
+one ``ERROR:`` line naming the parameter, exit code 2, nothing created (``run_node``).
 
 Design: a topic is subscribed when its first publisher appears (the graph is polled every
 0.1 s), with the QoS rosbag2 would request (reliable only if every publisher offers reliable,
@@ -27,39 +32,41 @@ writes them to the bag, topic by topic in batches (:meth:`BagWriter.write_many`)
 each chunk. No executor timer, no hand-over between threads per message: the executor thread
 only discovers topics and publishes diagnostics. ``log_time`` is the middleware's receive
 timestamp, ``publish_time`` the publisher's source timestamp (both system clock, integer ns).
-SIGINT/SIGTERM: stop, drain the DDS queues, close the bag completely, exit 0.
+
+Run by ``seat_common.node.run_node`` like every node, or with others in one process by
+``run_nodes`` (``seatstack.nodes.composed``, ``seatstack.nodes.ancillary``). SIGINT/SIGTERM
+(``run_nodes``' handlers, not rclpy's: the context stays valid): stop spinning, then
+:meth:`RecorderNode.on_shutdown` drains the DDS queues and closes the bag completely; exit 0.
+A failed write (disk full) sets ``finished``: the bag is closed, exit code 1.
 """
 from __future__ import annotations
 
 import collections
 import importlib
 import os
-import signal
 import sys
 import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any
 
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
-from rclpy.exceptions import ParameterException, ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 
 from seat_common.bag import BagWriter
 from seat_common.bag.msgdefs import normalize_type_name
 from seat_common.bag.qos import QosProfile as OfferedQos
 from seat_common.bag.qos import adapt_request_to_offers
+from seat_common.node import (ERROR, OK, WARN, Diagnostics, StartupError, declare_params,
+                              run_node)
+from seat_common.paramspec import ParamSpecError
 from seat_common.polling import hide_from_executor
 from seatstack.errors import BagError, LaunchError
 
-__all__ = ["RecorderNode", "TopicRequest", "parse_topics", "take_raw", "take_raw_batch",
-           "offered_qos", "main", "QUEUE_DEPTH"]
+from .recorder_params import RECORDER_PARAMS, TopicRequest, check_params, parse_topics
+
+__all__ = ["RecorderNode", "RECORDER_PARAMS", "TopicRequest", "parse_topics", "take_raw",
+           "take_raw_batch", "offered_qos", "main", "QUEUE_DEPTH"]
 
 #: History depth of every recording subscription (messages buffered by DDS per topic): about
 #: 10 s of a 1 kHz topic, to ride out a stall of the recorder (disk, scheduling).
@@ -118,41 +125,6 @@ def offered_qos(profile: Any) -> OfferedQos:
         liveliness=int(profile.liveliness),
         liveliness_lease_duration_ns=profile.liveliness_lease_duration.nanoseconds,
         avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
-
-
-@dataclass(frozen=True)
-class TopicRequest:
-    """A topic to record: ``name`` and, optionally, the expected ``pkg/msg/Type``."""
-
-    name: str
-    type_name: str | None = None
-
-
-def parse_topics(entries: list[str]) -> list[TopicRequest]:
-    """Parse the ``topics`` parameter (``/name`` or ``/name:pkg/msg/Type`` items).
-
-    Raises
-    ------
-    LaunchError
-        For a name that is not absolute, a bad type or a duplicate.
-    """
-    out: list[TopicRequest] = []
-    seen: set[str] = set()
-    for entry in entries:
-        name, _, type_name = str(entry).strip().partition(":")
-        name = name.strip()
-        if not name.startswith("/") or len(name) < 2 or " " in name:
-            raise LaunchError(f"topics entry {entry!r}: the topic must be an absolute name like "
-                              "'/seat/imu' (optionally ':pkg/msg/Type')") from None
-        if name in seen:
-            raise LaunchError(f"topics entry {entry!r}: {name} is listed twice") from None
-        seen.add(name)
-        try:
-            typ = normalize_type_name(type_name.strip()) if type_name.strip() else None
-        except BagError as exc:
-            raise LaunchError(f"topics entry {entry!r}: {exc}") from None
-        out.append(TopicRequest(name, typ))
-    return out
 
 
 @dataclass(frozen=True)
@@ -283,38 +255,31 @@ class RecorderNode(Node):
     """The ``recorder`` node (see the module docstring for parameters and behaviour)."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("recorder", **kwargs)
-        ro = {"read_only": True}
-        self._declare("bag_dir", "", ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, description="bag directory to create (must "
-            "not exist or be empty); empty: bags/rosbag2_<date-time>", **ro))
-        self._declare("topics", Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING_ARRAY, description="topics to record: '/name' "
-            "or '/name:pkg/msg/Type'; empty: every topic with a publisher", **ro))
-        self._declare("max_bag_size", 0, ParameterDescriptor(
-            type=ParameterType.PARAMETER_INTEGER, description="split files at this size "
-            "[bytes]; 0: never, else at least 1024",
-            integer_range=[IntegerRange(from_value=0, to_value=2**62, step=1)], **ro))
-        self._declare("max_bag_duration", 0.0, ParameterDescriptor(
-            dynamic_typing=True, description="split files after this much data [s]; 0: never",
-            **ro))
-        self._declare("chunk_duration", 0.5, ParameterDescriptor(
-            dynamic_typing=True, description="longest span of data held in memory, the most "
-            "a crash can lose [s]", **ro))
+        """Declare and check the parameters, create the bag, start the bag thread.
 
-        bag_dir = self.get_parameter("bag_dir").value or _default_bag_dir()
+        Raises
+        ------
+        StartupError
+            A bad parameter or bag directory (one line naming it; ``run_node`` prints it as
+            ``ERROR:`` and exits 2). Nothing has been created then.
+        """
+        super().__init__("recorder", **kwargs)
+        cfg = declare_params(self, RECORDER_PARAMS)       # read-only, ranges from the specs
         try:
-            topics = self.get_parameter("topics").value
-        except ParameterUninitializedException:
-            topics = []
-        self._requests = parse_topics(list(topics or []))
+            self._requests = check_params(cfg, self.get_name())   # as the launcher does
+        except ParamSpecError as exc:
+            raise StartupError(str(exc)) from None
+        self.cfg = cfg
         self._record_all = not self._requests
-        self.bag = BagWriter(
-            bag_dir,
-            max_bag_size_bytes=self._number("max_bag_size", int),
-            max_bag_duration_s=self._number("max_bag_duration", float),
-            chunk_duration_s=self._number("chunk_duration", float))
-        self.bag.open()
+        try:
+            self.bag = BagWriter(
+                cfg["bag_dir"] or _default_bag_dir(), max_bag_size_bytes=cfg["max_bag_size"],
+                max_bag_duration_s=cfg["max_bag_duration"],
+                chunk_duration_s=cfg["chunk_duration"])
+            self.bag.open()
+        except BagError as exc:
+            raise StartupError(f"{self.get_name()}: {exc}") from None
+        self.exit_code = 0
 
         self._registrations: collections.deque = collections.deque()
         self._closed: int | None = None          # exit code once closed
@@ -326,24 +291,12 @@ class RecorderNode(Node):
         self._thread = _BagThread(self.bag, self._registrations, self._stats,
                                   self._single_publisher)
         self._thread.start()
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.diag = Diagnostics(self)
         self._discovery = self.create_timer(_DISCOVERY_PERIOD_S, self._discover)
         self._diag_timer = self.create_timer(_DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         what = "all topics" if self._record_all else ", ".join(r.name for r in self._requests)
         self.get_logger().info(f"recording {what} into {self.bag.bag_dir}")
         self._discover()
-
-    def _declare(self, name: str, default: Any, descriptor: ParameterDescriptor) -> None:
-        try:
-            self.declare_parameter(name, default, descriptor)
-        except ParameterException as exc:
-            raise LaunchError(f"parameter {name}: {exc} ({descriptor.description})") from None
-
-    def _number(self, name: str, kind: type) -> Any:
-        value = self.get_parameter(name).value
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise LaunchError(f"parameter {name} = {value!r} is not a number") from None
-        return kind(value)
 
     # -- discovery (executor thread) ------------------------------------------------------
     def _wanted(self) -> list[TopicRequest]:
@@ -423,24 +376,21 @@ class RecorderNode(Node):
         stats = self._stats
         written = list(stats.written)
         gaps = list(stats.gaps)
-        status = DiagnosticStatus(name=f"recorder: {self.bag.bag_dir}", hardware_id="")
         drops = sum(gaps) + stats.write_errors
         if stats.error:
-            status.level, status.message = DiagnosticStatus.ERROR, f"write failed: {stats.error}"
+            level, message = ERROR, f"write failed: {stats.error}"
         elif drops:
-            status.level, status.message = DiagnosticStatus.WARN, f"{drops} messages dropped"
+            level, message = WARN, f"{drops} messages dropped"
         else:
-            status.level, status.message = DiagnosticStatus.OK, f"recording {len(written)} topics"
-        values = [("messages_written", sum(written)), ("bytes_written", stats.payload_bytes),
-                  ("drops", drops), ("topics_pending", len(self._registrations)),
-                  ("files", len(self.bag.files))]
+            level, message = OK, f"recording {len(written)} topics"
+        values: dict[str, object] = {
+            "messages_written": sum(written), "bytes_written": stats.payload_bytes,
+            "drops": drops, "topics_pending": len(self._registrations),
+            "files": len(self.bag.files)}
         for index, name in enumerate(self._names[:len(written)]):
-            values.append((f"{name} messages", written[index]))
-            values.append((f"{name} drops", gaps[index]))
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(msg)
+            values[f"{name} messages"] = written[index]
+            values[f"{name} drops"] = gaps[index]
+        self.diag.publish(level, message, values, name=f"recorder: {self.bag.bag_dir}")
 
     # -- shutdown -------------------------------------------------------------------------
     @property
@@ -448,22 +398,30 @@ class RecorderNode(Node):
         """True once writing failed (disk full, I/O error); the bag was closed."""
         return self._thread.failed.is_set()
 
-    def drain(self, executor: SingleThreadedExecutor, quiet_s: float = 0.2,
-              limit_s: float = 3.0) -> None:
-        """Spin until no message arrived for ``quiet_s`` (at most ``limit_s``), so nothing
-        already delivered to the DDS readers is left behind when the bag closes."""
+    @property
+    def finished(self) -> bool:
+        """``run_nodes`` stops spinning once writing failed (the bag thread closed the bag)."""
+        return self.failed
+
+    def drain(self, quiet_s: float = 0.2, limit_s: float = 3.0) -> None:
+        """Wait until the bag thread took no message for ``quiet_s`` (at most ``limit_s``),
+        so nothing already delivered to the DDS readers is left behind when the bag closes.
+        (The bag thread takes the messages itself: no spinning is needed.)"""
         deadline = time.monotonic() + limit_s
         last, quiet_since = self.received, time.monotonic()
         while time.monotonic() < deadline and not self.failed:
-            executor.spin_once(timeout_sec=0.02)
+            time.sleep(0.02)
             if self.received != last:
                 last, quiet_since = self.received, time.monotonic()
             elif time.monotonic() - quiet_since >= quiet_s:
                 break
 
     def on_shutdown(self) -> None:
-        """Close the bag when run by ``run_nodes`` with other nodes in one process
-        (``seatstack.nodes.composed``, ``seatstack.nodes.ancillary``)."""
+        """``run_nodes``, after SIGINT/SIGTERM, the end of another node's work or a failed
+        write: drain the DDS queues, close the bag completely (``exit_code`` 1 if writing
+        failed). Alone (``run_node``) or with other nodes in one process."""
+        if self._closed is None and not self.failed and self.context.ok():
+            self.drain()
         self.close()
 
     def close(self) -> int:
@@ -501,41 +459,14 @@ def _message_class(type_name: str) -> type:
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the recorder until SIGINT/SIGTERM; return the exit code (0: bag closed).
+    """Run the recorder until SIGINT/SIGTERM; return the exit code (0: bag closed, 1: writing
+    failed, 2: bad parameter or bag directory).
 
-    rclpy's own signal handlers are off: they would shut the context down at once, and the
-    messages still queued in the DDS readers would be lost. Instead the first SIGINT/SIGTERM
-    stops the loop, the queues are drained and the bag is closed.
+    ``run_node``'s own SIGINT/SIGTERM handlers (not rclpy's, which would shut the context
+    down at once and lose the messages still queued in the DDS readers) stop the spinning;
+    :meth:`RecorderNode.on_shutdown` then drains the queues and closes the bag.
     """
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: Any) -> None:
-        stop.set()
-
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, on_signal)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node: RecorderNode | None = None
-    code = 0
-    try:
-        node = RecorderNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not stop.is_set() and rclpy.ok() and not node.failed:
-            executor.spin_once(timeout_sec=0.1)
-        if rclpy.ok():
-            node.drain(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (BagError, LaunchError) as exc:
-        print(f"ERROR: {exc}", file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            code = node.close() or code
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node(RecorderNode, args)
 
 
 if __name__ == "__main__":
