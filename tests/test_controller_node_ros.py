@@ -56,7 +56,7 @@ def test_a_burst_of_changes_ends_with_the_last_design_and_reaches_the_filter(nod
     np.testing.assert_allclose(node.K, want, rtol=1e-9, atol=0)
     assert 1 <= node.counters["redesigns"] <= len(deltas)
     # the estimator path feeds back the same gain
-    np.testing.assert_allclose(node.kf["K"], gain_on_estimate(want, node.kf["K"].shape[0]),
+    np.testing.assert_allclose(node.kf.K, gain_on_estimate(want, node.kf.n_states),
                                rtol=1e-12, atol=0)
 
 

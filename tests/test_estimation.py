@@ -200,6 +200,266 @@ def test_kf_step_applies_the_stroke_guard_it_is_given(kf_b100):
     assert cut == pytest.approx((0.006 - 0.0055) / (0.006 * 0.2), abs=1e-3) and cut < free
 
 
+# ----------------------------------------------------------------------------- the estimator object
+
+def _ref_guard(u, stroke, limit, taper):
+    """The stroke guard written out again (the reference of the tests below)."""
+    if limit <= 0.0:
+        return u
+    on, span = taper * limit, limit - taper * limit
+    if stroke > on and u > 0.0:
+        return min(u, max(0.0, (limit - stroke) / span) if span > 0 else 0.0)
+    if stroke < -on and u < 0.0:
+        return max(u, -max(0.0, (limit + stroke) / span) if span > 0 else 0.0)
+    return u
+
+
+def _numpy_kalman(kd, K, Y, x_pred0, limit, taper):
+    """Plain numpy steady-state Kalman recursion with the guarded law, in python-control's
+    predictor form x[k+1|k] = A x[k|k-1] + B u + L (y - C x[k|k-1]) (L = A M); the filtered
+    x[k|k] = x[k|k-1] + M (y - C x[k|k-1]) is what u is computed from."""
+    xp = np.array(x_pred0, dtype=float)
+    U, XF, XP = [], [], []
+    for y in Y:
+        e = y - kd.C @ xp
+        xf = xp + kd.M @ e
+        u = _ref_guard(float(np.clip(-K @ xf, -1.0, 1.0)), xf[0] - xf[2], limit, taper)
+        xp = kd.A @ xp + kd.B * u + kd.L @ e
+        U.append(u), XF.append(xf), XP.append(xp)
+    return np.array(U), np.array(XF), np.array(XP)
+
+
+@pytest.mark.parametrize("limit, taper", [(0.05, 0.8), (0.004, 0.5), (0.0, 0.8)])
+def test_steady_state_kalman_is_the_numpy_recursion(kf_b100, limit, taper):
+    """SteadyStateKalman.step over a random measurement sequence against the recursion
+    written in numpy: the same commands and estimates to round-off, stroke guard included
+    (the 4 mm limit makes the guard act on ~300 of the 2000 steps; saturation on ~400)."""
+    from seat_control.kalman import SteadyStateKalman
+    kd = kf_b100
+    rng = np.random.default_rng(11)
+    n = 2000
+    # a moving seat: slow random walk of the readings plus white noise of a few sensor RMS
+    Y = (np.cumsum(rng.normal(size=(n, kd.n_outputs)), axis=0) * kd.noise_rms
+         + rng.normal(size=(n, kd.n_outputs)) * kd.noise_rms * 10.0)
+    x0 = rng.normal(size=kd.n_states) * 1e-3
+    K = gain_on_estimate(LQR, kd.n_states) * 2.0        # a strong gain: saturates at times
+    kf = SteadyStateKalman(kd, K, stroke_limit_m=limit, stroke_taper=taper, x_hat0=x0)
+    xp_ref, xf_ref = kf.x_pred, kf.x_filt
+    U = np.empty(n)
+    XF = np.empty((n, kd.n_states))
+    XP = np.empty((n, kd.n_states))
+    for k in range(n):
+        U[k] = kf.step(np.ascontiguousarray(Y[k]))
+        XF[k], XP[k] = kf.x_filt, kf.x_pred
+    assert kf.x_pred is xp_ref and kf.x_filt is xf_ref     # stepped in place
+    U0, XF0, XP0 = _numpy_kalman(kd, K, Y, x0, limit, taper)
+    scale = np.max(np.abs(XF0), axis=0)
+    np.testing.assert_allclose(U, U0, rtol=0, atol=1e-12)          # measured <= 2e-14
+    np.testing.assert_allclose(XF / scale, XF0 / scale, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(XP / scale, XP0 / scale, rtol=0, atol=1e-12)
+    assert 100 < np.sum(np.abs(U) == 1.0) < n / 2         # saturation exercised, not all
+    if limit == 0.004:                                     # and the guard
+        free = np.clip(-(XF @ K), -1.0, 1.0)
+        assert np.sum(np.abs(U - free) > 1e-6) > 50
+
+
+def test_update_then_predict_is_step_and_predict_takes_the_applied_command(kf_b100):
+    from seat_control.kalman import SteadyStateKalman
+    kd = kf_b100
+    rng = np.random.default_rng(4)
+    a = SteadyStateKalman(kd, LQR)
+    b = SteadyStateKalman(kd, LQR)
+    for _ in range(50):
+        y = rng.normal(size=kd.n_outputs) * kd.noise_rms * 10
+        u = a.step(y)
+        xf = b.update(y)
+        assert xf is b.x_filt and b.command() == u
+        b.predict(u)
+        np.testing.assert_array_equal(a.x_pred, b.x_pred)
+    # the plant held another command (fail-passive): the prediction uses that one
+    y = rng.normal(size=kd.n_outputs) * kd.noise_rms
+    b.update(y)
+    b.predict(0.0)
+    np.testing.assert_allclose(b.x_pred, kd.A @ b.x_filt, rtol=1e-12, atol=1e-15)
+    b.reset()
+    np.testing.assert_array_equal(b.x_pred, kd.initial_estimate())
+
+
+def test_stroke_guard_acts_on_the_estimated_stroke(kf_b100):
+    """With stroke_limit_m set, a command pushing the seat on toward its end stop is cut
+    when the *estimated* stroke is past the taper (and 0 beyond the limit); off (0) or with
+    the estimate inside the taper, the command is the unguarded one."""
+    from seat_control.kalman import SteadyStateKalman
+    kd = kf_b100
+    K = np.zeros(kd.n_states)
+    K[1] = -10.0                                           # u = +10 z1dot: extend further
+    for stroke, expect_cut in ((0.0055, True), (0.0070, True), (0.0030, False)):
+        x0 = np.zeros(kd.n_states)
+        x0[0], x0[1] = stroke, 0.05                        # stroke z1 - z2, extending
+        y = kd.C @ x0                                      # readings that confirm it
+        free = SteadyStateKalman(kd, K, stroke_limit_m=0.0, x_hat0=x0)
+        guarded = SteadyStateKalman(kd, K, stroke_limit_m=0.006, stroke_taper=0.8, x_hat0=x0)
+        u_free, u = free.step(y), guarded.step(y)
+        est = guarded.x_filt[0] - guarded.x_filt[2]
+        assert est == pytest.approx(stroke, abs=1e-9)
+        assert u_free == pytest.approx(0.5, abs=1e-6)
+        assert u == pytest.approx(_ref_guard(u_free, est, 0.006, 0.8), abs=1e-12)
+        if expect_cut:
+            assert u < u_free - 0.05
+            assert u == pytest.approx(max(0.0, (0.006 - stroke) / (0.006 * 0.2)), abs=1e-3)
+        else:
+            assert u == u_free
+        # the guard changes the command, and with it the prediction
+        assert (np.max(np.abs(free.x_pred - guarded.x_pred)) > 0) == expect_cut
+    # the attributes are live: a changed limit acts at the next step
+    x0 = np.zeros(kd.n_states)
+    x0[0], x0[1] = 0.0055, 0.05
+    g = SteadyStateKalman(kd, K, x_hat0=x0)                # default limit 0.05: not near
+    assert g.step(kd.C @ x0) == pytest.approx(0.5, abs=1e-6)
+    g.reset(x0)
+    g.stroke_limit_m = 0.006
+    assert g.step(kd.C @ x0) < 0.45
+    g.stroke_limit_m = 0                                   # an int is stored as a float
+    assert type(g.stroke_limit_m) is float and type(g.kernel_args()[7]) is float
+    with pytest.raises(EstimatorError, match="stroke_taper must be"):
+        g.stroke_taper = math.nan
+    assert g.stroke_taper == 0.8
+
+
+def test_a_redesign_reaches_the_filter_through_set_gain(kf_b100):
+    """set_gain swaps the gain the next step feeds back (as the controller node's redesign
+    worker does), copies it (the caller's array may change afterwards) and keeps the old
+    gain when the new one is bad."""
+    from seat_control.kalman import SteadyStateKalman
+    kd = kf_b100
+    rng = np.random.default_rng(8)
+    x0 = rng.normal(size=kd.n_states) * 1e-3
+    y = np.ascontiguousarray(kd.C @ x0)
+    K1 = gain_on_estimate(LQR, kd.n_states)
+    K2 = gain_on_estimate(design_lqg(), kd.n_states)
+    kf = SteadyStateKalman(kd, LQR, x_hat0=x0, stroke_limit_m=0.0)
+    np.testing.assert_array_equal(kf.K, K1)
+    u1 = kf.step(y)
+    assert u1 == pytest.approx(saturate(-float(K1 @ kf.x_filt)), abs=1e-12)
+    mine = K2.copy()
+    kf.set_gain(mine)
+    mine[:] = 1e6                                          # not the filter's gain any more
+    np.testing.assert_array_equal(kf.K, K2)
+    u2 = kf.step(y)
+    assert u2 == pytest.approx(saturate(-float(K2 @ kf.x_filt)), abs=1e-12)
+    assert abs(u2 - saturate(-float(K1 @ kf.x_filt))) > 1e-6
+    for bad in ([1.0, 2.0], [np.nan] * 7):
+        with pytest.raises(EstimatorError):
+            kf.set_gain(bad)
+        np.testing.assert_array_equal(kf.K, K2)
+    # the compiled loop's arguments carry the gain in use
+    assert kf.kernel_args()[4] is kf.K
+    # no gain: estimate only
+    assert SteadyStateKalman(kd).step(y) == 0.0
+
+
+def test_the_offline_closed_loop_steps_the_same_object(kf_b100):
+    """simulate_estimated's compiled loop and SteadyStateKalman.step, fed the loop's own
+    measurements, give the same commands and estimates, bit for bit."""
+    from seat_control.kalman import SteadyStateKalman
+    kd = kf_b100
+    z = _drive("C", 80.0, 40.0, seed=3)
+    x0 = equilibrium_state(z[0])
+    runs = []
+    for kw in ({}, {"stroke_limit_m": 0.002, "stroke_taper": 0.5}):   # stroke up to 3.7 mm
+        tr = simulate_estimated(MODEL, kd, LQR, z, x0, seed=5, **kw)
+        kf = SteadyStateKalman(kd, LQR, **kw)
+        u = np.array([kf.step(np.ascontiguousarray(y)) for y in tr.y])
+        np.testing.assert_array_equal(u, tr.u)
+        np.testing.assert_array_equal(kf.x_filt, tr.x_hat[-1])
+        runs.append(tr.u)
+    assert np.max(np.abs(runs[1] - runs[0])) > 0.05        # the 2 mm guard acted offline
+
+
+def test_steady_state_kalman_bad_inputs(kf_b100):
+    from seat_control.kalman import SteadyStateKalman
+    with pytest.raises(EstimatorError, match="design must be a KalmanDesign"):
+        SteadyStateKalman(object())
+    with pytest.raises(EstimatorError, match="stroke_limit_m must be a finite number >= 0"):
+        SteadyStateKalman(kf_b100, stroke_limit_m=-0.1)
+    with pytest.raises(EstimatorError, match=r"stroke_taper must be a finite number in \[0, 1\]"):
+        SteadyStateKalman(kf_b100, stroke_taper=1.5)
+    with pytest.raises(EstimatorError, match="x_hat0 must be 11 finite values"):
+        SteadyStateKalman(kf_b100, x_hat0=np.zeros(3))
+    with pytest.raises(EstimatorError, match="gain K must have 7 or 9 or 11 values, got 3"):
+        SteadyStateKalman(kf_b100, [1.0, 2.0, 3.0])
+    with pytest.raises(EstimatorError, match="kf_update: shapes"):
+        SteadyStateKalman(kf_b100, LQR).step(np.zeros(2))
+    with pytest.raises(EstimatorError, match="x_hat0 must have shape"):
+        simulate_estimated(MODEL, kf_b100, LQR, np.zeros(10), x_hat0=np.zeros(3))
+
+
+def test_measurement_matcher_assembles_sets_by_stamp():
+    from seat_control.kalman import MeasurementMatcher
+    m = MeasurementMatcher(3, depth=4)
+    out = np.zeros(3)
+    assert m.pop(out) is None
+    # samples of two stamps, interleaved and out of order; a set completes on its last slot
+    assert not m.put(0, 2000, 1.0)
+    assert not m.put(2, 1000, 0.3)
+    assert not m.put(1, 2000, 2.0)
+    assert not m.put(0, 1000, 0.1)
+    assert not m.put(1, 1000, np.nan)                      # a non-finite sample: ignored
+    assert m.put(1, 1000, 0.2)
+    assert m.pending() == 2
+    assert m.pop(out) == 1000
+    np.testing.assert_array_equal(out, [0.1, 0.2, 0.3])
+    assert m.pop(out) is None                              # 2000 is still partial
+    assert m.put(2, 2000, 3.0)
+    assert m.put(0, 3000, 7.0) is False
+    assert m.pop(out) == 2000 and out.tolist() == [1.0, 2.0, 3.0]
+    # a newer complete set makes an older partial one stale: it is dropped
+    for i, v in enumerate((4.0, 5.0, 6.0)):
+        m.put(i, 4000, v)
+    assert m.pop(out) == 4000 and out.tolist() == [4.0, 5.0, 6.0]
+    assert m.dropped == 1 and m.pending() == 0 and m.complete == 3
+    # late samples of a stamp handed out are refused (but are the slot's newest value)
+    assert not m.put(0, 3000, 8.0) and m.late == 1 and m.pending() == 0
+    assert m.latest == [8.0, 5.0, 6.0]
+
+
+def test_measurement_matcher_take_for_a_given_stamp():
+    from seat_control.kalman import MeasurementMatcher
+    m = MeasurementMatcher(3, depth=3)
+    out = np.zeros(3)
+    m.put(1, 10, 0.5)
+    assert m.take(10, out) == -1                           # slots 0, 2 never seen
+    for i, v in enumerate((1.0, 2.0, 3.0)):
+        m.put(i, 20, v)
+    assert m.take(20, out) == 0 and out.tolist() == [1.0, 2.0, 3.0]
+    m.put(0, 30, 1.5)
+    m.put(1, 31, 9.0)                                      # another stamp: not stamp 30's
+    assert m.take(30, out) == 2 and out.tolist() == [1.5, 9.0, 3.0]   # held from latest
+    assert m.held == 2 and m.pending() == 1                # 31 waits for its own take
+    assert m.take(31, out) == 2 and out.tolist() == [1.5, 9.0, 3.0]
+    # depth: a fourth pending stamp evicts the oldest pending set
+    before = m.dropped
+    for t in (40, 41, 42, 43):
+        m.put(0, t, float(t))
+    assert m.pending() == 3 and m.dropped == before + 1
+    assert m.take(43, out) == 2 and m.pending() == 0 and m.dropped == before + 3
+    with pytest.raises(EstimatorError, match="slot must be in"):
+        m.put(3, 50, 1.0)
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(EstimatorError, match="n_slots must be an integer > 0"):
+            MeasurementMatcher(bad)
+
+
+@pytest.mark.slow
+def test_kalman_module_does_not_import_rclpy():
+    import subprocess
+    import sys
+    code = "import sys, seat_control.kalman, seat_control.closed_loop_est; print('rclpy' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
+
+
 # ----------------------------------------------------------------------------- road model
 
 def test_road_shaping_filter_matches_iso8608():

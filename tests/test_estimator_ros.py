@@ -197,3 +197,81 @@ def test_a_real_seat_is_controlled_from_its_sensors_alone(real_seat_run):
           f"Kalman) {aw:.6f} m/s^2; offline filter {off:.6f}; passive {passive:.4f}")
     assert aw == pytest.approx(off, rel=1e-3)
     assert off < 0.85 * passive
+
+
+def test_the_nodes_filter_is_the_estimator_object_and_a_redesign_reaches_it():
+    """In this process (no graph): the node's Kalman path is a SteadyStateKalman fed by a
+    MeasurementMatcher. Its commands are those of the same object stepped by hand on the same
+    measurements; a redesign reaches it through set_gain (the same object, the new gain), and
+    so does a change of the stroke guard; a state whose accelerometer sample did not come
+    is measured with the newest one (counted)."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from seat_control.controllers import make_controller
+    from seat_control.estimation import gain_on_estimate
+    from seat_control.kalman import MeasurementMatcher, SteadyStateKalman
+    from seat_control.lqr import PAPER_WEIGHTS, BrysonWeights
+    rclpy.init(args=["test", "--ros-args", "-p", "estimator:=kalman"])
+    try:
+        from seat_control.nodes.controller_node import ControllerNode
+        node = ControllerNode()
+        try:
+            kf = node.kf
+            assert isinstance(kf, SteadyStateKalman)
+            assert isinstance(node.kf_matcher, MeasurementMatcher)
+            assert kf.stroke_limit_m == node.stroke_limit_m == 0.05
+            n = kf.n_states
+            np.testing.assert_array_equal(kf.K, gain_on_estimate(node.law.K, n))
+            ref = SteadyStateKalman(kf.design, node.law.K)
+            rng = np.random.default_rng(2)
+
+            def tick(k, imu=True):
+                t = (k + 1) * 1_000_000
+                a_seat, stroke, a_floor = rng.normal(size=3) * (0.5, 0.004, 0.5)
+                if imu:                       # what the IMU topics would have delivered
+                    node.kf_matcher.put(0, t, a_seat)
+                    node.kf_matcher.put(2, t, a_floor)
+                msg = JointState()
+                msg.header.frame_id = node.cmd.header.frame_id
+                msg.header.stamp.nanosec = t
+                msg.position = [stroke + 0.1, 0.1, 0.05]
+                msg.velocity, msg.effort = [0.0] * 3, [0.0]
+                u = node._kalman_command(msg)
+                y = np.array([a_seat, msg.position[0] - msg.position[1], a_floor])
+                return u, y
+
+            for k in range(20):
+                u, y = tick(k)
+                assert u == ref.step(y)
+            deltas = [0.5, 3.0]
+            for d in deltas:
+                assert node.set_parameters([Parameter("delta", value=d)])[0].successful
+            want = make_controller("lqr", weights=BrysonWeights(
+                PAPER_WEIGHTS.y_max, PAPER_WEIGHTS.alpha, deltas[-1])).K
+            deadline = time.monotonic() + 60
+            while not np.allclose(node.K, want, rtol=1e-9, atol=0):
+                assert time.monotonic() < deadline, "no redesign"
+                time.sleep(0.02)
+            assert node.kf is kf
+            np.testing.assert_allclose(kf.K, gain_on_estimate(want, n), rtol=1e-12, atol=0)
+            ref.set_gain(want)
+            assert node.set_parameters([Parameter("stroke_limit_m", value=0.02)])[0].successful
+            assert kf.stroke_limit_m == 0.02
+            ref.stroke_limit_m = 0.02
+            for k in range(20, 40):
+                u, y = tick(k)
+                assert u == ref.step(y)
+            # the IMU samples of this state are missing: the newest ones stand in
+            newest = [node.kf_matcher.latest[i] for i in (0, 2)]
+            before = node.counters["imu_unmatched"]
+            u, y = tick(40, imu=False)
+            y[[0, 2]] = newest
+            assert u == ref.step(y)
+            assert node.counters["imu_unmatched"] == before + 2
+        finally:
+            node.on_shutdown()
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown()

@@ -4,7 +4,9 @@ Timing is that of :func:`seat_control.closed_loop.simulate` and of the nodes: at
 sensors read the plant state x[k] (plus seeded white noise), the filter updates its estimate
 to x_hat[k|k], the command ``u[k] = sat(-K x_hat[k|k])`` is held over [t_k, t_k+1), the plant
 steps ``x[k+1] = Ad x[k] + Bd u[k] + Hd zeta[k]`` and the filter predicts x_hat[k+1|k]. The
-filter step is :func:`seat_control.estimation.kf_step`, the one a controller node calls.
+filter is a :class:`seat_control.kalman.SteadyStateKalman`, the object a controller node
+steps: the compiled loop steps its arrays in place with its kernel
+(:func:`seat_control.estimation.kf_step`), stroke guard included.
 
 The sensors measure the *simulated* plant (``model.params``), the filter uses its own design
 model (``design.params``), so a mismatched plant (seat wear, driver mass) is simulated honestly.
@@ -22,6 +24,7 @@ from seat_sim.kernels import plant_step, seat_acceleration
 
 from .errors import EstimatorError
 from .estimation import KalmanDesign, gain_on_estimate, kf_step, measurement_matrix
+from .kalman import SteadyStateKalman
 
 __all__ = ["EstimatedTrajectory", "simulate_estimated", "measurement_noise",
            "closed_loop_matrix"]
@@ -46,14 +49,14 @@ class EstimatedTrajectory(NamedTuple):
 
 
 @njit(cache=True)
-def _run(Ad, Bd, Hd, Ca, Cm, A, B, C, M, K, zeta, x0, xh0, V, X, U, ACC, XH, Y):
+def _run(Ad, Bd, Hd, Ca, Cm, A, B, C, M, K, x_pred, x_filt, stroke_limit_m, stroke_taper,
+         zeta, x0, V, X, U, ACC, XH, Y):
+    # A .. stroke_taper: SteadyStateKalman.kernel_args(), x_pred and x_filt stepped in place
     n = zeta.shape[0]
     nx = x0.shape[0]
     m = Cm.shape[0]
     x = x0.copy()
     nxt = np.empty_like(x)
-    x_pred = xh0.copy()
-    x_filt = np.empty_like(x_pred)
     y = np.empty(m)
     for k in range(n):
         X[k, :] = x
@@ -64,7 +67,7 @@ def _run(Ad, Bd, Hd, Ca, Cm, A, B, C, M, K, zeta, x0, xh0, V, X, U, ACC, XH, Y):
                 acc += Cm[i, j] * x[j]
             y[i] = acc
         Y[k, :] = y
-        u = kf_step(A, B, C, M, K, x_pred, y, x_filt)
+        u = kf_step(A, B, C, M, K, x_pred, y, x_filt, stroke_limit_m, stroke_taper)
         XH[k, :] = x_filt
         U[k] = u
         plant_step(Ad, Bd, Hd, x, u, zeta[k], nxt)
@@ -88,7 +91,8 @@ def measurement_noise(design: KalmanDesign, n: int, seed: int | Sequence[int] = 
 def simulate_estimated(model: DiscreteModel, design: KalmanDesign, K, zeta_m: np.ndarray,
                        x0: np.ndarray | None = None, *, seed: int | Sequence[int] = 0,
                        noise: bool = True, bias: np.ndarray | None = None,
-                       x_hat0: np.ndarray | None = None) -> EstimatedTrajectory:
+                       x_hat0: np.ndarray | None = None, stroke_limit_m: float = 0.05,
+                       stroke_taper: float = 0.8) -> EstimatedTrajectory:
     """Simulate a saturated feedback on the Kalman estimate, with sensor noise.
 
     Parameters
@@ -113,6 +117,9 @@ def simulate_estimated(model: DiscreteModel, design: KalmanDesign, K, zeta_m: np
     x_hat0 : (n,) array_like, optional
         Prior estimate x_hat[0|-1]; default at rest at level 0 (a real seat does not know its
         absolute height).
+    stroke_limit_m, stroke_taper : float, keyword
+        The stroke guard on the estimated stroke (:class:`~seat_control.kalman.SteadyStateKalman`);
+        the defaults are the controller node's.
 
     Returns
     -------
@@ -123,14 +130,14 @@ def simulate_estimated(model: DiscreteModel, design: KalmanDesign, K, zeta_m: np
                              f"({design.dt_s!r} s)")
     zeta = np.ascontiguousarray(zeta_m, dtype=float).reshape(-1)
     n = zeta.shape[0]
-    Kv = gain_on_estimate(K, design.n_states)
     x0 = np.zeros(7) if x0 is None else np.ascontiguousarray(x0, dtype=float)
     if x0.shape != (7,):
         raise EstimatorError(f"x0 must have shape (7,), got {x0.shape}")
-    xh0 = (design.initial_estimate() if x_hat0 is None
-           else np.ascontiguousarray(x_hat0, dtype=float))
-    if xh0.shape != (design.n_states,):
-        raise EstimatorError(f"x_hat0 must have shape ({design.n_states},), got {xh0.shape}")
+    if x_hat0 is not None and np.shape(x_hat0) != (design.n_states,):
+        raise EstimatorError(f"x_hat0 must have shape ({design.n_states},), got "
+                             f"{np.shape(x_hat0)}")
+    kf = SteadyStateKalman(design, K, stroke_limit_m=stroke_limit_m,
+                           stroke_taper=stroke_taper, x_hat0=x_hat0)
     Cm = np.ascontiguousarray(measurement_matrix(model.params, design.sensors))
     V = measurement_noise(design, n, seed, noise)
     if bias is not None:
@@ -144,8 +151,8 @@ def simulate_estimated(model: DiscreteModel, design: KalmanDesign, K, zeta_m: np
     ACC = np.empty(n)
     XH = np.empty((n, design.n_states))
     Y = np.empty((n, design.n_outputs))
-    _run(model.Ad, model.Bd, model.Hd, model.Ca, Cm, design.A, design.B, design.C, design.M,
-         Kv, zeta, x0, xh0, V, X, U, ACC, XH, Y)
+    _run(model.Ad, model.Bd, model.Hd, model.Ca, Cm, *kf.kernel_args(), zeta, x0, V, X, U,
+         ACC, XH, Y)
     return EstimatedTrajectory(X, U, ACC, zeta, model.dt_s, XH, Y)
 
 

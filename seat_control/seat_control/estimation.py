@@ -4,7 +4,8 @@ The paper's LQR feeds back all seven plant states. A real seat measures none of 
 positions: it has a seat accelerometer, a stroke sensor and a floor accelerometer, and maybe a
 load cell on the actuator. This module designs (with python-control) a steady-state Kalman
 filter at the control rate that estimates the states from those signals, and holds the one
-compiled filter step used by the offline closed loop and by a controller node.
+compiled filter step (:func:`kf_step`) that :class:`seat_control.kalman.SteadyStateKalman`
+runs, the object both the offline closed loop and a controller node step.
 
 Estimator state (n = 9), SI, positive up: the plant state of :mod:`seat_sim.model`, the road
 and an unmodelled seat-suspension force::

@@ -22,8 +22,9 @@ from sensor_msgs.msg import JointState
 from seat_control.controllers import (CONTROLLERS, DEFAULT_SKYHOOK_C, feedback_command,
                                       make_controller)
 from seat_control.lqr import PAPER_WEIGHTS, BrysonWeights
+from seat_common.loop import freeze_gc
 from seat_common.interfaces import (CMD_NOTICE_PASSIVE, CONTROL_PUB, CONTROL_SUB, FRAME_SEAT,
-                                 STATE_JOINTS, TOPICS, QosSpec)
+                                    TOPICS, QosSpec)
 from seat_common.node import (ERROR, OK, WARN, Diagnostics, StartupError,
                                    apply_rt_params, declare_params, flush_publishers,
                                    qos_profile, run_node)
@@ -98,7 +99,11 @@ class ControllerNode(Node):
         self.law = self._design(self.cfg)      # raises StartupError on a bad design input
         self.K = np.ascontiguousarray(self.law.K, dtype=float)
         feedback_command(self.K, np.zeros(7))   # compile / load the kernel before the loop
-        self.kf = self._design_kalman(self.cfg) if self.cfg["estimator"] == "kalman" else None
+        # estimator: kalman -- the filter (SteadyStateKalman), the matcher that assembles its
+        # measurement y from the sensor topics by stamp, and those topics' subscriptions
+        self.kf = None
+        if self.cfg["estimator"] == "kalman":
+            self._design_kalman(self.cfg)
         self.stroke_limit_m = self.cfg["stroke_limit_m"]
         self.stroke_taper = self.cfg["stroke_taper"]
         # 1 s of commands kept for reliable readers that fall behind (the recorder): with
@@ -163,10 +168,7 @@ class ControllerNode(Node):
         if applied:
             self.get_logger().info("real-time settings: " + ", ".join(applied))
         if self.cfg["freeze_gc"]:
-            import gc
-            gc.collect()
-            gc.freeze()
-            gc.disable()
+            freeze_gc()
         waiter = SubscriptionWaiter(self, [self.state_sub])
         take = self.state_sub.take
         timeout_s = self.cfg["state_timeout_s"]
@@ -191,94 +193,86 @@ class ControllerNode(Node):
             self._on_state(latest)
 
     # -------------------------------------------------------------- design
-    def _design_kalman(self, cfg: dict):
-        """Kalman filter on the measurable signals; the IMU topics are polled per state."""
-        from seat_control.estimation import (design_kalman, gain_on_estimate, kf_predict,
-                                             kf_step, kf_update, seat_kit)
+    def _design_kalman(self, cfg: dict) -> None:
+        """The Kalman filter on the measurable signals (``self.kf``), its measurement buffer
+        ``self.kf_y``, the matcher of the sensor samples by stamp (``self.kf_matcher``) and the
+        sensor subscriptions it is fed from (``self.kf_sources``: subscription, slot of y,
+        reading), polled per state."""
         from sensor_msgs.msg import Imu
+
+        from seat_control.estimation import design_kalman, seat_kit
+        from seat_control.kalman import MeasurementMatcher, SteadyStateKalman
         try:
             plant = BusSeatParams(**{s.name: cfg[s.name] for s in PLANT_PARAMS})
             kd = design_kalman(plant, seat_kit(cfg["kalman_force_sensor"]),
                                speed_kmh=cfg["kalman_design_speed_kmh"], dt_s=1e-3)
+            kf = SteadyStateKalman(kd, self.law.K, stroke_limit_m=cfg["stroke_limit_m"],
+                                   stroke_taper=cfg["stroke_taper"])
         except ValueError as exc:
             raise StartupError(f"lqr_controller: estimator: {exc}") from None
-        kf = {
-            "A": np.ascontiguousarray(kd.A), "B": np.ascontiguousarray(kd.B),
-            "C": np.ascontiguousarray(kd.C), "M": np.ascontiguousarray(kd.M),
-            "K": np.ascontiguousarray(gain_on_estimate(self.law.K, kd.A.shape[0])),
-            "x_pred": np.ascontiguousarray(kd.initial_estimate(), dtype=float),
-            "x_filt": np.zeros(kd.A.shape[0]), "y": np.zeros(kd.C.shape[0]),
-            "step": kf_step, "update": kf_update, "predict": kf_predict,
-            "seat": PolledSubscription(self, Imu, TOPICS.imu, qos_profile(self._sample_qos())),
-            "floor": PolledSubscription(self, Imu, TOPICS.floor_imu,
-                                        qos_profile(self._sample_qos())),
+        kf.warm_up()                        # compile / load the kernels now
+        slot = kd.sensors.sensors.index
+        qos = qos_profile(self._sample_qos())
+        self.kf_sources = (
+            (PolledSubscription(self, Imu, TOPICS.imu, qos), slot("seat_accel"), _accel_z),
+            (PolledSubscription(self, Imu, TOPICS.floor_imu, qos), slot("floor_accel"),
+             _accel_z),
             # a real seat's driver: no absolute positions in /seat/state, a stroke sensor
-            "stroke": PolledSubscription(self, JointState, TOPICS.stroke,
-                                         qos_profile(self._sample_qos())),
-            "seat_by_stamp": {}, "floor_by_stamp": {}, "stroke_by_stamp": {},
-        }
-        kf_step(kf["A"], kf["B"], kf["C"], kf["M"], kf["K"], kf["x_pred"].copy(), kf["y"],
-                kf["x_filt"].copy())   # compile / load the kernel now
-        self.get_logger().info(f"estimator: steady-state Kalman filter, {kd.A.shape[0]} states"
+            (PolledSubscription(self, JointState, TOPICS.stroke, qos), slot("stroke"),
+             _stroke_m),
+        )
+        self._kf_stroke = slot("stroke")
+        self._kf_force = slot("force") if "force" in kd.sensors.sensors else None
+        self.kf_matcher = MeasurementMatcher(kd.n_outputs)
+        self.kf_y = np.zeros(kd.n_outputs)
+        self.kf = kf
+        self.get_logger().info(f"estimator: steady-state Kalman filter, {kd.n_states} states"
                                f", sensors {', '.join(kd.sensors.sensors)}")
-        return kf
 
     def _kalman_measure(self, msg: JointState) -> bool:
-        """Fill y = [seat accel, stroke, floor accel] (gravity removed) for state ``msg``.
+        """Fill ``kf_y`` = [seat accel, stroke, floor accel(, force)] for state ``msg``;
+        False if there is no measurement (no filter step then).
 
         The accelerometer samples are matched to the state by stamp (the plant publishes
-        them first, with the same stamp); a missing one falls back to the newest. The stroke
-        is z1 - z2 from the state (simulator, emulator) or, when the state carries no
-        positions (a real seat), the stroke sensor's /seat/stroke sample of that stamp.
+        them first, with the same stamp); a missing one is replaced by the newest sample of
+        that sensor (counted in ``imu_unmatched``), and before the first one there is no
+        measurement. The stroke is z1 - z2 from the state (simulator, emulator) or, when the
+        state carries no positions (a real seat), the stroke sensor's /seat/stroke sample of
+        that stamp. The force, with ``kalman_force_sensor``, is the state's effort[0].
         """
-        kf = self.kf
-        for key, sub, read in (("seat_by_stamp", kf["seat"], _accel_z),
-                               ("floor_by_stamp", kf["floor"], _accel_z),
-                               ("stroke_by_stamp", kf["stroke"], _stroke_m)):
-            book = kf[key]
+        put = self.kf_matcher.put
+        for sub, slot, read in self.kf_sources:
             while True:
                 r = sub.take()
                 if r is None:
                     break
                 st = r[0].header.stamp
-                v = read(r[0])
-                if math.isfinite(v):
-                    book[st.sec * 1_000_000_000 + st.nanosec] = v
-            while len(book) > 64:
-                book.pop(next(iter(book)))
-        t = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        y = kf["y"]
-        stroke = msg.position[0] - msg.position[1]     # seat stroke z1 - z2
-        y[1] = stroke
-        for i, key in ((0, "seat_by_stamp"), (2, "floor_by_stamp"), (1, "stroke_by_stamp")):
-            if i == 1 and math.isfinite(stroke):
-                continue
-            book = kf[key]
-            if t in book:
-                y[i] = book[t]
-            elif book:
-                y[i] = next(reversed(book.values()))
-                self.counters["imu_unmatched"] += 1
-        if y.shape[0] > 3:
-            y[3] = msg.effort[0]                        # actuator force F_a [N]
-            return math.isfinite(y[1]) and math.isfinite(y[3])
-        return math.isfinite(y[1])
+                put(slot, st.sec * 1_000_000_000 + st.nanosec, read(r[0]))
+        st = msg.header.stamp
+        t = st.sec * 1_000_000_000 + st.nanosec
+        put(self._kf_stroke, t, msg.position[0] - msg.position[1])   # NaN: ignored
+        if self._kf_force is not None:
+            f = msg.effort[0]                               # actuator force F_a [N]
+            if not math.isfinite(f):
+                return False
+            put(self._kf_force, t, f)
+        held = self.kf_matcher.take(t, self.kf_y)
+        if held > 0:
+            self.counters["imu_unmatched"] += held
+        return held >= 0
 
     def _kalman_skip(self, msg: JointState) -> None:
         """A state not answered (the loop fell behind): update and predict with the command
         the plant actually held."""
-        kf = self.kf
         if self._kalman_measure(msg):
-            kf["update"](kf["C"], kf["M"], kf["x_pred"], kf["y"], kf["x_filt"])
-            kf["predict"](kf["A"], kf["B"], kf["x_filt"], self.cmd.vector.z, kf["x_pred"])
+            self.kf.update(self.kf_y)
+            self.kf.predict(self.cmd.vector.z)
 
     def _kalman_command(self, msg: JointState) -> float:
         """u from the Kalman estimate of state ``msg``."""
-        kf = self.kf
         if not self._kalman_measure(msg):
             return 0.0
-        return kf["step"](kf["A"], kf["B"], kf["C"], kf["M"], kf["K"], kf["x_pred"], kf["y"],
-                          kf["x_filt"], self.stroke_limit_m, self.stroke_taper)
+        return self.kf.step(self.kf_y)
 
     @staticmethod
     def _design(cfg: dict):
@@ -303,6 +297,9 @@ class ControllerNode(Node):
         if guard:
             self.stroke_limit_m = guard.get("stroke_limit_m", self.stroke_limit_m)
             self.stroke_taper = guard.get("stroke_taper", self.stroke_taper)
+            if self.kf is not None:         # the same guard on the estimate
+                self.kf.stroke_limit_m = self.stroke_limit_m
+                self.kf.stroke_taper = self.stroke_taper
         changes = {p.name: (list(p.value) if type(p.value).__name__ in ("array", "list", "tuple")
                             else p.value) for p in params if p.name in _DESIGN_KEYS}
         if not changes:
@@ -347,18 +344,19 @@ class ControllerNode(Node):
             self.get_logger().error(f"redesign refused, keeping the old gain: {exc}")
             return
         K = np.ascontiguousarray(law.K, dtype=float)
-        K_est = None
-        if self.kf is not None:
-            from seat_control.estimation import gain_on_estimate
-            K_est = np.ascontiguousarray(gain_on_estimate(K, self.kf["K"].shape[0]))
         with self._lock:
+            if self.kf is not None:
+                # validates, then one reference assignment: the estimator path feeds back
+                # the old or the new gain, the same as the full-state path
+                try:
+                    self.kf.set_gain(K)
+                except ValueError as exc:
+                    self.counters["redesign_failures"] += 1
+                    self.get_logger().error(f"redesign refused, keeping the old gain: {exc}")
+                    return
             self.cfg = cfg
             self.law = law
-            # one reference assignment each: the loop sees the old or the new gain, and the
-            # estimator path the same gain as the full-state path
-            self.K = K
-            if K_est is not None:
-                self.kf["K"] = K_est
+            self.K = K                      # one reference assignment: old or new gain
             self.counters["redesigns"] += 1
         self.get_logger().info(f"redesigned {law.name}: K = {np.array2string(self.K, precision=4)}")
 
