@@ -201,7 +201,7 @@ def _monitor_bag_metrics(path: Path, bag_dir: Path, d: RunData, roles: dict, fas
         d.notes.append(f"the monitor's own bag {mon} cannot be read: {exc}")
         return
     shift_s = (m.t0_ns - d.t0_ns) * 1e-9       # the monitor bag's times -> this run's t0
-    d.metrics = {k: (t + shift_s, v) for k, v in m.metrics.items()}
+    d.metrics = {k: (np.asarray(t, dtype=float) + shift_s, v) for k, (t, v) in m.metrics.items()}
     d.metrics_source = str(mon)
 
 
