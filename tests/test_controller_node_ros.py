@@ -23,7 +23,7 @@ def node_factory():
         return n
     yield make
     for n in made:
-        n.on_exit()
+        n.on_shutdown()
         n.destroy_node()
     rclpy.try_shutdown()
 

@@ -10,7 +10,7 @@ import pytest
 from scipy.signal import lsim
 
 from seat_common.interfaces import (APPLIED_CONFLICT, APPLIED_FRESH, APPLIED_HELD,
-                                    APPLIED_INACTIVE, APPLIED_PASSIVE, APPLIED_REFUSED)
+                                    APPLIED_PASSIVE, APPLIED_REFUSED)
 from seat_sim.device import CommandRules, SeatDevice, sample_of_stamp
 from seat_sim.model import FA, Z1, Z1D, Z2, Z3, continuous_model
 from seat_sim.params import GRAVITY_M_S2, TABLE1
@@ -165,16 +165,3 @@ def test_the_noise_is_seeded_and_has_its_standard_deviation():
     np.testing.assert_array_equal(sa, sb)
     assert np.std(sa[:, 0]) == pytest.approx(0.3, rel=0.05)
     assert abs(np.corrcoef(sa[:, 0], sa[:, 1])[0, 1]) < 0.05      # independent draws
-
-
-def test_inactive_applies_zero_at_once_and_counts_nothing_else():
-    r = CommandRules(timeout_steps=3)
-    assert r.offer(0, 0.7, k=0)
-    assert r.select(0) == (0.7, APPLIED_FRESH, 0)
-    for k in range(1, 10):                 # deactivated: u = 0 from the next step, no event
-        assert r.select(k, inactive=True) == (0.0, APPLIED_INACTIVE, k)
-    assert r.counters["inactive_steps"] == 9
-    assert r.counters["missed_steps"] == 0 and r.counters["fail_passive_events"] == 0
-    r.restart(10)                           # activated again: nothing older applies
-    assert r.select(10) == (0.0, APPLIED_PASSIVE, -1)
-    assert r.offer(10, -0.3, k=10) and r.select(10)[:2] == (-0.3, APPLIED_FRESH)

@@ -271,7 +271,7 @@ def test_the_nodes_filter_is_the_estimator_object_and_a_redesign_reaches_it():
             assert u == ref.step(y)
             assert node.counters["imu_unmatched"] == before + 2
         finally:
-            node.on_exit()
+            node.on_shutdown()
             node.destroy_node()
     finally:
         rclpy.try_shutdown()

@@ -17,11 +17,6 @@ CORE = [
     "road_profile.csv_road",
     "seat_control.lqr", "seat_control.controllers", "seat_control.closed_loop",
     "seat_control.comfort", "seatstack.engine", "seatstack.study.runner",
-    # the nodes' parameter specs: the launcher validates params files without loading a node
-    "seat_sim.nodes.sim_params", "seat_control.nodes.controller_params",
-    "seat_control.nodes.monitor_params", "road_profile.nodes.road_params",
-    "seat_hardware.nodes.driver_params", "seatstack.nodes.recorder_params",
-    "seatstack.launch.graph",
 ]
 
 
@@ -33,20 +28,6 @@ def test_core_module_does_not_import_rclpy(module):
                          timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False", f"{module} pulls in rclpy"
-
-
-@pytest.mark.slow
-def test_the_launchers_validation_loads_no_node_code():
-    """Every node's ParamSpec tuple loads without rclpy, numba, scipy, python-control or the
-    mcap library: `seatstack run` checks a params file before any of them is needed."""
-    code = ("import sys; from seatstack.launch.graph import DRIVER_NODE, NODES, node_specs; "
-            "specs = [node_specs(n) for n in NODES + (DRIVER_NODE,)]; "
-            "print(len(specs), sorted(m for m in ('rclpy', 'numba', 'scipy', 'control', "
-            "'mcap') if m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=120)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "6 []"
 
 
 @pytest.mark.ros

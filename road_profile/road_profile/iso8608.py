@@ -34,7 +34,7 @@ from .errors import RoadError
 
 __all__ = [
     "N0_CYCLES_M",
-    "WAVINESS", "N_MIN_CYCLES_M", "N_MAX_CYCLES_M", "N_HARMONICS",
+    "WAVINESS",
     "RoadClass",
     "PAPER_CLASSES",
     "ISO_CLASSES",
@@ -48,12 +48,6 @@ __all__ = [
 N0_CYCLES_M: float = 0.1
 #: Standard waviness w of eq. (23) and ISO 8608 [-].
 WAVINESS: float = 2.0
-
-#: The default synthesis band and size (eq. 24): ISO 8608's band of spatial frequencies
-#: [cycles/m] (wavelengths 90.9 m to 0.353 m) and the number of harmonics N.
-N_MIN_CYCLES_M: float = 0.011
-N_MAX_CYCLES_M: float = 2.83
-N_HARMONICS: int = 1000
 
 
 def _is_real(v: object) -> bool:

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import RoadError
-from .iso8608 import N_HARMONICS, N_MAX_CYCLES_M, N_MIN_CYCLES_M, RoadClass, road_class
+from .iso8608 import RoadClass, road_class
 
 __all__ = ["RoadSpec", "SyntheticRoad", "HAVE_NUMBA"]
 
@@ -164,9 +164,9 @@ class RoadSpec:
 
     road_class: str | RoadClass = "B"
     seed: int = 0
-    n_min_cycles_m: float = N_MIN_CYCLES_M
-    n_max_cycles_m: float = N_MAX_CYCLES_M
-    n_harmonics: int = N_HARMONICS
+    n_min_cycles_m: float = 0.011
+    n_max_cycles_m: float = 2.83
+    n_harmonics: int = 1000
 
     def __post_init__(self) -> None:
         road_class(self.road_class)  # raises RoadError for an unknown name

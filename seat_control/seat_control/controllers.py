@@ -19,7 +19,6 @@ from numba import njit
 from seat_sim.params import TABLE1, BusSeatParams
 
 from .errors import DesignError
-from .laws import CONTROLLERS, DEFAULT_CONTROLLER, DEFAULT_SKYHOOK_C
 from .lqr import PAPER_K, PAPER_WEIGHTS, BrysonWeights, design_lqr
 
 __all__ = [
@@ -27,6 +26,11 @@ __all__ = [
     "make_controller", "feedback_command", "saturate", "stroke_guard",
 ]
 
+#: Names accepted by ``--controller``.
+CONTROLLERS = ("lqr", "lqr-paper", "skyhook", "passive")
+DEFAULT_CONTROLLER = "lqr"
+#: Default sky-hook damping coefficient [N s/m].
+DEFAULT_SKYHOOK_C = 2000.0
 
 
 @njit(cache=True)

@@ -54,7 +54,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from road_profile.csv_road import MeasuredRoad
-from road_profile.iso8608 import N_HARMONICS, N_MAX_CYCLES_M, N_MIN_CYCLES_M
 from road_profile.synthesis import RoadSpec, SyntheticRoad
 from road_profile.timebase import road_time_series
 from seat_common.deadline import wait_for_deadline
@@ -91,9 +90,9 @@ class EmulatorConfig:
     seed: int = 0
     speed_kmh: float = 100.0
     road_csv: str = ""
-    n_harmonics: int = N_HARMONICS
-    n_min_cycles_m: float = N_MIN_CYCLES_M
-    n_max_cycles_m: float = N_MAX_CYCLES_M
+    n_harmonics: int = 1000
+    n_min_cycles_m: float = 0.011
+    n_max_cycles_m: float = 2.83
     duration_s: float = 0.0           # 0 = until stopped
     wait_host_s: float = 60.0         # 0 = forever
     plant: dict = field(default_factory=dict)   # Table 1 overrides, e.g. {"m1": 90.0}

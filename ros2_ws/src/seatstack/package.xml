@@ -15,8 +15,6 @@
   <exec_depend>road_profile</exec_depend>
   <exec_depend>seat_control</exec_depend>
   <exec_depend>seat_hardware</exec_depend>
-  <exec_depend>rcl_interfaces</exec_depend>
-  <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

@@ -21,7 +21,7 @@ import yaml
 from ..errors import BagError
 from .qos import QosProfile, parse_offered_qos
 
-__all__ = ["MIN_SPLIT_SIZE_BYTES", 
+__all__ = [
     "METADATA_FILE",
     "METADATA_VERSION",
     "NO_START_NS",
@@ -35,8 +35,6 @@ __all__ = ["MIN_SPLIT_SIZE_BYTES",
 ]
 
 METADATA_FILE = "metadata.yaml"
-#: rosbag2's smallest accepted ``max_bagfile_size`` for MCAP storage [bytes].
-MIN_SPLIT_SIZE_BYTES = 1024
 #: rosbag2 metadata version written by Jazzy.
 METADATA_VERSION = 9
 #: rosbag2's starting time before any message (``std::chrono::nanoseconds::max()``).

@@ -26,7 +26,6 @@ from typing import Any
 from ..errors import BagError
 from ._mcapfile import _INDEX_ENTRY, _MESSAGE_OVERHEAD, COMPRESSIONS, ChannelSpec, McapFile
 from .metadata import (
-    MIN_SPLIT_SIZE_BYTES,
     NO_START_NS,
     STATE_KEY,
     BagMetadata,
@@ -40,6 +39,8 @@ from .qos import QosProfile, offered_qos_yaml
 
 __all__ = ["BagWriter", "BagSummary", "MIN_SPLIT_SIZE_BYTES", "append_messages"]
 
+#: rosbag2's smallest accepted ``max_bagfile_size`` for MCAP storage.
+MIN_SPLIT_SIZE_BYTES = 1024
 _DEFAULT_CHUNK_SIZE = 1024 * 1024
 
 

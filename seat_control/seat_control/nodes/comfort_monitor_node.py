@@ -29,14 +29,33 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64
 
 from seat_control.comfort import StreamingComfort
-from seat_common.interfaces import RECORDED_PUB, RECORDED_SUB, RECORDED_TOPICS, TOPICS
+from seat_common.interfaces import FRAME_SEAT, RECORDED_PUB, RECORDED_SUB, RECORDED_TOPICS, TOPICS
 from seat_common.node import (OK, WARN, Diagnostics, StartupError, apply_rt_params,
-                              declare_params, qos_profile, run_node)
+                                   declare_params, qos_profile, run_node)
 from seat_common.polling import PolledSubscription
-from seat_control.nodes.monitor_params import MONITOR_PARAMS
+from seat_sim.params import GRAVITY_M_S2
+from seat_common.paramspec import RT_PARAMS, ParamSpec
 
 __all__ = ["ComfortMonitorNode", "MONITOR_PARAMS", "ImuBatchDecoder", "check_imu_batch", "main"]
 
+MONITOR_PARAMS = (
+    ParamSpec("fs_hz", 1000.0, "sample rate of the accelerometer topic", "Hz", lo=50.0,
+              hi=100000.0),
+    ParamSpec("remove_gravity", True, "subtract g from linear_acceleration.z (REP 145 IMU)"),
+    ParamSpec("gravity_m_s2", GRAVITY_M_S2, "gravity subtracted", "m/s^2", lo=0.0, hi=20.0),
+    ParamSpec("frame_id", FRAME_SEAT, "expected frame of the IMU ('' = accept any)"),
+    ParamSpec("publish_rate_hz", 10.0, "rate of the metric topics", "Hz", lo=0.1, hi=1000.0),
+    ParamSpec("publish_weighted", False,
+              "publish every weighted sample on /comfort/aw (1 kHz; off by default to spare "
+              "CPU: the analysis recomputes it from the raw accelerometer)"),
+    ParamSpec("exposure_h", 8.0, "daily exposure for A(8) and the daily VDV", "h", lo=0.0,
+              lo_open=True, hi=24.0),
+    ParamSpec("max_future_s", 1.0, "drop samples stamped further than this in the future",
+              "s", lo=0.0),
+    ParamSpec("bag_dir", "", "directory of the monitor's own metrics bag ('' = none)"),
+    ParamSpec("chunk_duration_s", 0.5, "bag chunk duration (crash-safety bound)", "s",
+              lo=0.01, hi=10.0),
+) + RT_PARAMS
 
 _METRIC_TOPICS = ("running_rms", "aw_rms", "mtvv", "vdv", "crest_factor")
 #: Longest time between two drains of the IMU queue [s] (100 samples at 1 kHz; the DDS
@@ -349,7 +368,7 @@ class ComfortMonitorNode(Node):
         arr = self.diag.publish(level, text, values, name="seatstack: comfort")
         self._log("diagnostics", arr, time.time_ns())
 
-    def on_exit(self) -> None:
+    def on_shutdown(self) -> None:
         try:
             self._drain_imu()
             if self.counters["samples"] and self.context.ok():

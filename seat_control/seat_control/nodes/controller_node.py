@@ -16,18 +16,21 @@ import time
 
 import numpy as np
 from geometry_msgs.msg import Vector3Stamped
+from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from seat_common.interfaces import CMD_NOTICE_PASSIVE, CONTROL_PUB, CONTROL_SUB, TOPICS, QosSpec
-from seat_common.lifecycle import ManagedNode
+from seat_control.controllers import (CONTROLLERS, DEFAULT_SKYHOOK_C, feedback_command,
+                                      make_controller)
+from seat_control.lqr import PAPER_WEIGHTS, BrysonWeights
 from seat_common.loop import freeze_gc
-from seat_common.node import (ERROR, OK, WARN, Diagnostics, StartupError, apply_rt_params,
-                              declare_params, flush_publishers, qos_profile, run_node)
+from seat_common.interfaces import (CMD_NOTICE_PASSIVE, CONTROL_PUB, CONTROL_SUB, FRAME_SEAT,
+                                    TOPICS, QosSpec)
+from seat_common.node import (ERROR, OK, WARN, Diagnostics, StartupError,
+                                   apply_rt_params, declare_params, flush_publishers,
+                                   qos_profile, run_node)
 from seat_common.polling import PolledSubscription, SubscriptionWaiter
-from seat_control.controllers import feedback_command, make_controller
-from seat_control.lqr import BrysonWeights
-from seat_control.nodes.controller_params import CONTROLLER_PARAMS
 from seat_sim.params import GRAVITY_M_S2, BusSeatParams
+from seat_common.paramspec import RT_PARAMS, ParamSpec
 from seat_sim.paramspec import PLANT_PARAMS
 
 __all__ = ["ControllerNode", "CONTROLLER_PARAMS", "main"]
@@ -41,6 +44,39 @@ _DESIGN_KEYS = ("controller", "y_max", "alpha", "delta", "K", "skyhook_c") + tup
 #: the gain, the stroke guard's limit and taper take effect at the next state
 _DYNAMIC_KEYS = _DESIGN_KEYS + ("stroke_limit_m", "stroke_taper")
 
+CONTROLLER_PARAMS = (
+    ParamSpec("controller", "lqr", "control law", choices=CONTROLLERS),
+    ParamSpec("y_max", list(PAPER_WEIGHTS.y_max),
+              "Bryson maxima of seat displacement, velocity, acceleration", "m, m/s, m/s^2",
+              length=3),
+    ParamSpec("alpha", list(PAPER_WEIGHTS.alpha), "Bryson output weights (eq. 20)", "",
+              length=3),
+    ParamSpec("delta", PAPER_WEIGHTS.delta, "Bryson command weight (eq. 21)", "", lo=0.0,
+              lo_open=True),
+    ParamSpec("K", [], "explicit gain (7 values, empty = design from the weights)",
+              "per state unit", length=7, allow_empty=True),
+    ParamSpec("skyhook_c", DEFAULT_SKYHOOK_C, "sky-hook damping coefficient", "N s/m", lo=0.0),
+    ParamSpec("stroke_limit_m", 0.05, "seat end stop |z1 - z2|; the command is limited "
+              "near it (0 = off)", "m", lo=0.0, hi=0.5),
+    ParamSpec("stroke_taper", 0.8, "fraction of the stroke limit where limiting starts", "",
+              lo=0.0, hi=1.0),
+    ParamSpec("state_timeout_s", 0.010, "state older than this is stale -> u = 0", "s",
+              lo=0.0005, hi=1.0),
+    ParamSpec("frame_id", FRAME_SEAT, "frame of the command (and of the states answered)"),
+    ParamSpec("estimator", "none",
+              "none: feed back the full state of seat/state (as the paper); kalman: feed back "
+              "a steady-state Kalman estimate from what a real seat measures (seat and floor "
+              "accelerometers, stroke = seat minus body position; docs/estimation.md)",
+              choices=("none", "kalman")),
+    ParamSpec("kalman_design_speed_kmh", 80.0, "speed the Kalman filter is designed for",
+              "km/h", lo=0.0, lo_open=True, hi=300.0),
+    ParamSpec("lockstep", False,
+              "the plant runs in lockstep (seatstack run --lockstep) and waits for every "
+              "answer: subscribe to the plant's samples reliably, so none is lost"),
+    ParamSpec("kalman_force_sensor", False,
+              "also measure the actuator force F_a (effort[0] of seat/state: the simulator's "
+              "F_a, a real seat's load cell or drive current)"),
+) + PLANT_PARAMS + RT_PARAMS
 
 
 def _accel_z(msg) -> float:
@@ -53,11 +89,7 @@ def _stroke_m(msg) -> float:
     return msg.position[0] if len(msg.position) >= 1 else math.nan
 
 
-class ControllerNode(ManagedNode):
-    """The controller, a managed node: configure designs the gain from the current
-    parameters, activate starts publishing commands (the estimator restarts from its prior),
-    deactivate stops them and tells the plant with a passive notice."""
-
+class ControllerNode(Node):
     def __init__(self) -> None:
         super().__init__("lqr_controller")
         self.cfg = declare_params(self, CONTROLLER_PARAMS, dynamic=_DYNAMIC_KEYS)
@@ -93,7 +125,7 @@ class ControllerNode(ManagedNode):
         self.counters = dict(states=0, commands=0, state_nonfinite=0, state_malformed=0,
                              state_frame=0, stale_events=0, saturated=0, redesigns=0,
                              redesign_failures=0, states_skipped=0, wakeups=0,
-                             imu_unmatched=0, inactive_states=0)
+                             imu_unmatched=0)
         self.last_stamp_ns = -1
         self.u_max_abs = 0.0
         self._lock = threading.Lock()
@@ -120,36 +152,9 @@ class ControllerNode(ManagedNode):
         return base
 
     def on_spin_start(self) -> None:
-        self.autostart()          # first: the states already queued are answered, not dropped
         self._thread.start()
 
-    # -------------------------------------------------------------- lifecycle
-    def _on_configure(self) -> str | None:
-        try:
-            law = self._design(self.cfg)   # the current parameters, as set meanwhile
-        except StartupError as exc:
-            return str(exc)
-        K = np.ascontiguousarray(law.K, dtype=float)
-        with self._lock:
-            if self.kf is not None:
-                self.kf.set_gain(K)
-            self.law, self.K = law, K
-        return None
-
-    def _on_activate(self) -> str | None:
-        if self.kf is not None:
-            self.kf.reset()                # the filter saw no sample while inactive
-        return None
-
-    def _on_deactivate(self) -> str | None:
-        if self.last_state_mono:           # tell the plant: a notice, not an answer
-            self.cmd.vector.z = 0.0
-            self.cmd.vector.x = CMD_NOTICE_PASSIVE
-            self.pub.publish(self.cmd)
-            self.cmd.vector.x = 0.0
-        return None
-
-    def on_exit(self) -> None:
+    def on_shutdown(self) -> None:
         self._running = False
         self._design_wake.set()           # ends the redesign worker
         if self._thread.is_alive():
@@ -182,9 +187,6 @@ class ControllerNode(ManagedNode):
                     self._kalman_skip(latest)   # the filter sees every sample, in order
                 latest, n = r[0], n + 1
             if latest is None:
-                continue
-            if not self.active:
-                c["inactive_states"] += n      # not answered: the command path is off
                 continue
             if n > 1:
                 c["states_skipped"] += n - 1   # only the newest state is worth answering
@@ -420,10 +422,8 @@ class ControllerNode(ManagedNode):
     def _publish_diagnostics(self) -> None:
         c = self.counters
         values = dict(c, controller=self.law.name, u_max_abs=self.u_max_abs,
-                      K=" ".join(f"{k:.6g}" for k in self.K), lifecycle=self.state_label())
-        if not self.active:
-            level, msg = WARN, f"{self.state_label()}: publishing no command"
-        elif self.stale:
+                      K=" ".join(f"{k:.6g}" for k in self.K))
+        if self.stale:
             level, msg = ERROR, f"stale state: no {TOPICS.state}; output u = 0"
         elif self.last_state_mono == 0.0:
             level, msg = WARN, f"waiting for {TOPICS.state}"

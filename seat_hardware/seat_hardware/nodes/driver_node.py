@@ -36,24 +36,27 @@ import time
 
 import numpy as np
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 
-from seat_common.interfaces import (APPLIED_FRESH, APPLIED_HELD, APPLIED_INACTIVE,
-                                    APPLIED_PASSIVE, CLOCK_QOS, CMD_NOTICE_PASSIVE,
-                                    CONTROL_SUB, FRAME_BODY, RECORDED_PUB, STATE_JOINTS, TOPICS)
-from seat_common.lifecycle import ManagedNode
+from seat_hardware.protocol import (CMD_PASSIVE, Command, CommandMode, Fault, Flag,
+                                        FrameType, SequenceTracker, SeqEvent, Status, pack)
+from seat_hardware.transport import (DEFAULT_PORT, SerialTransport, TransportError,
+                                         UdpTransport)
+from seat_common.interfaces import (APPLIED_FRESH, APPLIED_HELD, APPLIED_PASSIVE,
+                                 CLOCK_QOS, CMD_NOTICE_PASSIVE, COMMAND_TIMEOUT_S, CONTROL_SUB,
+                                 FRAME_BODY, FRAME_SEAT, RECORDED_PUB, STATE_JOINTS, TOPICS)
+from seat_sim.device import CommandRules, sample_of_stamp
+from seat_sim.params import TABLE1
+from seat_common.paramspec import RT_PARAMS, ParamSpec
+
+from seat_common.node import (ERROR, LOCKSTEP_FLUSH_STEPS, OK, WARN, Diagnostics,
+                     StartupError, apply_rt_params, apply_rt_settings, declare_params,
+                     flush_publishers, qos_profile, run_node)
+from seat_common.polling import PolledSubscription, SubscriptionWaiter
 from seat_common.loop import LatencyRing, freeze_gc
 from seat_common.messages import imu_message
-from seat_common.node import (ERROR, LOCKSTEP_FLUSH_STEPS, OK, WARN, Diagnostics,
-                              StartupError, apply_rt_params, apply_rt_settings, declare_params,
-                              flush_publishers, qos_profile, run_node)
-from seat_common.polling import PolledSubscription, SubscriptionWaiter
-from seat_hardware.nodes.driver_params import DRIVER_PARAMS
-from seat_hardware.protocol import (CMD_PASSIVE, Command, CommandMode, Fault, Flag,
-                                    FrameType, SequenceTracker, SeqEvent, Status, pack)
-from seat_hardware.transport import SerialTransport, TransportError, UdpTransport
-from seat_sim.device import CommandRules, sample_of_stamp
 
 __all__ = ["DriverNode", "DRIVER_PARAMS", "RAW_TOPICS", "main"]
 
@@ -62,6 +65,56 @@ __all__ = ["DriverNode", "DRIVER_PARAMS", "RAW_TOPICS", "main"]
 #: ``publish_raw``).
 RAW_TOPICS = {"stroke": TOPICS.stroke, "floor_imu": TOPICS.floor_imu}
 
+DRIVER_PARAMS = (
+    ParamSpec("transport", "udp", "link to the actuator controller", choices=("udp", "serial")),
+    ParamSpec("host", "127.0.0.1", "udp: the actuator controller's address"),
+    ParamSpec("port", DEFAULT_PORT, "udp: the actuator controller's port", "", lo=1,
+              hi=65535),
+    ParamSpec("local_port", 0, "udp: local port to bind (0 = any free port)", "", lo=0,
+              hi=65535),
+    ParamSpec("device", "", "serial: tty device (/dev/ttyUSB0, /dev/ttyACM0, a pty)"),
+    ParamSpec("baud", 0, "serial: line speed (0 = leave as is: pty, USB CDC-ACM)", "baud",
+              lo=0, hi=4000000),
+    ParamSpec("rate_hz", 1000.0, "the controller's sample rate (checked against its status)",
+              "Hz", lo=10.0, hi=10000.0),
+    ParamSpec("command_timeout_s", COMMAND_TIMEOUT_S,
+              "no fresh command for this long: command passive (u = 0) and report ERROR",
+              "s", lo=0.0005, hi=1.0),
+    ParamSpec("link_timeout_s", 0.05,
+              "no measurement for this long: link lost, report ERROR, command passive", "s",
+              lo=0.002, hi=10.0),
+    ParamSpec("link_window_frames", 200, "frames in the link-quality window", "", lo=10,
+              hi=100000),
+    ParamSpec("link_error_limit", 0.05,
+              "link fault (command passive) above this fraction of lost, corrupt or "
+              "reordered frames in the window", "", lo=0.0, lo_open=True, hi=1.0),
+    ParamSpec("ka", TABLE1.ka, "actuator steady-state gain: force per unit command",
+              "N per control unit", lo=0.0, lo_open=True),
+    ParamSpec("force_limit_n", TABLE1.ka, "largest force setpoint sent (lower it for "
+              "bring-up)", "N", lo=0.0, lo_open=True),
+    ParamSpec("command_mode", "force", "what command frames carry",
+              choices=("force", "normalized")),
+    ParamSpec("duration_s", 0.0, "stop after this much device time (0 = until the device "
+              "ends the drive, or stopped)", "s", lo=0.0),
+    ParamSpec("accel_noise_std", 0.0, "accelerometer noise standard deviation (reported as "
+              "the IMU covariance)", "m/s^2", lo=0.0, hi=10.0),
+    ParamSpec("frame_id", FRAME_SEAT, "frame of /seat/imu and /seat/state"),
+    ParamSpec("wait_for_graph_s", 30.0,
+              "wait this long for the actuator controller and the graph before starting", "s",
+              lo=0.0),
+    ParamSpec("require_controller", True,
+              "start only once a command publisher and a state subscriber exist"),
+    ParamSpec("min_subscribers", 1,
+              "start only once /seat/state and /seat/imu each have this many subscribers",
+              "", lo=0, hi=100),
+    ParamSpec("lockstep", False,
+              "the device steps only once it has the answer (emulator --lockstep): publish "
+              "/clock, let the reliable readers catch up every 250 samples, and do not "
+              "count the device's silence as a lost link while an answer is outstanding"),
+    ParamSpec("publish_raw", False,
+              "also publish the measured stroke (seat/stroke) when the device sends its plant "
+              "state (without it, seat/stroke is published exactly when it does not)"),
+) + RT_PARAMS
 
 _LAT_RING = 1 << 14
 _HEARTBEAT_S = 0.1
@@ -72,11 +125,8 @@ _NAN3 = [math.nan, math.nan, math.nan]
 _OK_FRAME, _BAD_FRAME, _LOST_FRAME, _LATE_FRAME = 0, 1, 2, 3
 
 
-class DriverNode(ManagedNode):
-    """The ``seat_driver`` node (see the module docstring and docs/hardware.md), a managed
-    node: configure finds the device and starts publishing its samples, inactive sends it
-    passive commands (u = 0), activate forwards the controller's commands, deactivate
-    commands passive at once. Cleanup is refused: shut the driver down instead.
+class DriverNode(Node):
+    """The ``seat_driver`` node (see the module docstring and docs/hardware.md).
 
     Raises
     ------
@@ -225,24 +275,8 @@ class DriverNode(ManagedNode):
 
     # ------------------------------------------------------------------ rx thread
     def on_spin_start(self) -> None:
-        self.autostart()
-
-    # ------------------------------------------------------------------ lifecycle
-    def _on_configure(self) -> str | None:
-        if self._done or not self._running:
-            return "the drive is over"
-        for t in (self._rx, self._tx):
-            if not t.is_alive():
-                t.start()
-        return None
-
-    def _on_deactivate(self) -> str | None:
-        if self._k >= 0:
-            self._send_passive(self._k)    # the device applies u = 0 from its next tick
-        return None
-
-    def _on_cleanup(self) -> str | None:
-        return "the driver keeps its link until it shuts down (shutdown, or stop the node)"
+        self._rx.start()
+        self._tx.start()
 
     def _rx_loop(self) -> None:
         try:
@@ -436,9 +470,7 @@ class DriverNode(ManagedNode):
         msg.header.stamp.sec = sec
         msg.header.stamp.nanosec = nsec
         ref = self.rules.j
-        if not self.active:
-            why = APPLIED_INACTIVE
-        elif m.flags & (Flag.WATCHDOG | Flag.COMMANDED_PASSIVE) or not m.flags & Flag.ACTIVE:
+        if m.flags & (Flag.WATCHDOG | Flag.COMMANDED_PASSIVE) or not m.flags & Flag.ACTIVE:
             why = APPLIED_PASSIVE
         elif ref >= j:
             why = APPLIED_FRESH
@@ -571,10 +603,6 @@ class DriverNode(ManagedNode):
         return j, self.rules.u
 
     def _forward(self, j: int, u: float) -> None:
-        if not self.active:                 # inactive: the actuator path is off
-            self.c["cmd_withheld"] += 1
-            self._send_passive(j)
-            return
         if self.link_fault or self.link_lost or self._done:
             self.c["cmd_withheld"] += 1     # the rx thread commands passive meanwhile
             return
@@ -672,7 +700,7 @@ class DriverNode(ManagedNode):
         except Exception:
             pass
 
-    def on_exit(self) -> None:
+    def on_shutdown(self) -> None:
         self._running = False
         for t in (self._rx, self._tx):
             if t.is_alive() and threading.current_thread() is not t:

@@ -20,18 +20,20 @@ import time
 
 import numpy as np
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from seat_common.deadline import wait_for_deadline
-from seat_common.lifecycle import ManagedNode
-from seat_common.interfaces import (CLOCK_QOS, CMD_NOTICE_PASSIVE, CONTROL_SUB, FRAME_BODY,
-                                    LOCKSTEP_SUB, RECORDED_PUB, ROAD_QOS, STATE_JOINTS, TOPICS)
+from seat_common.interfaces import (CLOCK_QOS, CMD_NOTICE_PASSIVE, COMMAND_TIMEOUT_S,
+                                    CONTROL_SUB, FRAME_BODY, FRAME_SEAT, LOCKSTEP_SUB,
+                                    RECORDED_PUB, ROAD_QOS, STATE_JOINTS, TOPICS)
 from seat_common.loop import LatencyRing, freeze_gc
 from seat_common.messages import imu_message
 from seat_common.node import (ERROR, LOCKSTEP_FLUSH_S, LOCKSTEP_FLUSH_STEPS, OK, WARN,
                               Diagnostics, apply_rt_params, declare_params, flush_publishers,
                               qos_profile, run_node)
+from seat_common.paramspec import RT_PARAMS, ParamSpec
 from seat_common.polling import PolledSubscription, SubscriptionWaiter
 from seat_sim.device import WINDOW_SAMPLES, SeatDevice, sample_of_stamp
 from seat_sim.kernels import warm_up
@@ -39,21 +41,48 @@ from seat_sim.model import FA, Z1, Z1D, Z2, Z2D, Z3, Z3D
 from seat_sim.params import BusSeatParams
 from seat_sim.paramspec import PLANT_PARAMS
 
-from seat_sim.nodes.sim_params import SIM_PARAMS
-
 __all__ = ["SimNode", "SIM_PARAMS", "main"]
 
+SIM_PARAMS = PLANT_PARAMS + (
+    ParamSpec("rate_hz", 1000.0, "plant step rate", "Hz", lo=10.0, hi=10000.0),
+    ParamSpec("command_timeout_s", COMMAND_TIMEOUT_S,
+              "apply u = 0 when no fresh command arrived for this long", "s", lo=0.0005,
+              hi=1.0),
+    ParamSpec("command_grace_s", 0.0005,
+              "at a deadline, wait up to this long for the command answering the last state "
+              "before holding the previous one (a missed step)", "s", lo=0.0, hi=0.0009),
+    ParamSpec("duration_s", 0.0, "stop after this much simulated time (0 = until stopped)",
+              "s", lo=0.0),
+    ParamSpec("accel_noise_std", 0.0, "accelerometer white-noise standard deviation", "m/s^2",
+              lo=0.0, hi=10.0),
+    ParamSpec("accel_bias", 0.0, "accelerometer bias", "m/s^2", lo=-10.0, hi=10.0),
+    ParamSpec("noise_seed", 0, "seed of the sensor-noise generator", "", lo=0),
+    ParamSpec("frame_id", FRAME_SEAT, "frame of /seat/imu and /seat/state"),
+    ParamSpec("wait_for_graph_s", 30.0,
+              "wait this long for the road (and controller) before starting", "s", lo=0.0),
+    ParamSpec("require_controller", True,
+              "start stepping only once a command publisher and a state subscriber exist"),
+    ParamSpec("timing_file", "",
+              "write per-step wake times and command latencies to this .npz at the end "
+              "(for `seatstack bench`; needs duration_s > 0)"),
+    ParamSpec("lockstep", False,
+              "simulated time: publish /clock and step k -> k+1 as soon as the command "
+              "answering state k has arrived, not on the wall clock (seatstack run --lockstep)"),
+    ParamSpec("lockstep_wait_s", 10.0,
+              "lockstep: wall-clock time to wait for an answer before stepping on without it "
+              "(the command timeout then runs in simulated time)", "s", lo=0.001, hi=60.0),
+    ParamSpec("min_subscribers", 1,
+              "start stepping only once /seat/state and /seat/imu each have this many "
+              "subscribers (the launcher sets 2: controller or monitor, plus the recorder)",
+              "", lo=0, hi=100),
+) + RT_PARAMS
 
 _ROAD_RING = 1 << 17  # samples of road kept (131 s at 1 kHz)
 _SAMPLE_HISTORY = 2000  # samples each 1 kHz publisher keeps for reliable readers (2 s)
 _LAT_RING = WINDOW_SAMPLES   # publish times kept: a command may answer one of these
 
 
-class SimNode(ManagedNode):
-    """The simulator, a managed node: configure starts the drive (the plant steps, u = 0),
-    activate turns the command path on, deactivate applies u = 0 from the next step, cleanup
-    ends the drive (a new configure starts a new one, on the same road)."""
-
+class SimNode(Node):
     def __init__(self) -> None:
         super().__init__("seat_sim")
         cfg = declare_params(self, SIM_PARAMS)
@@ -63,6 +92,11 @@ class SimNode(ManagedNode):
         self.dt_s = 1.0 / cfg["rate_hz"]
         self.dt_ns = int(round(1e9 * self.dt_s))
         self.timeout_steps = max(1, int(round(cfg["command_timeout_s"] / self.dt_s)))
+        self.device = SeatDevice(self.params, self.dt_s, self.timeout_steps,
+                                 accel_noise_std=cfg["accel_noise_std"],
+                                 accel_bias=cfg["accel_bias"], noise_seed=cfg["noise_seed"])
+        self.rules = self.device.rules
+        self.model = self.device.model
         self.max_steps = int(round(cfg["duration_s"] / self.dt_s)) if cfg["duration_s"] else 0
         warm_up()
 
@@ -97,36 +131,9 @@ class SimNode(ManagedNode):
         # road ring buffer, indexed by sample k
         self.road = np.zeros(_ROAD_RING)
         self.road_hi = -1          # highest road index received (contiguous from 0)
-        self._pub_wall = np.zeros(_LAT_RING, dtype=np.int64)  # system-clock publish times
-        self._new_drive()
-        self.state_msg = self._make_state_msg()
-        self.imu_msg = imu_message(cfg["frame_id"], cfg["accel_noise_std"])
-        self.floor_msg = imu_message(FRAME_BODY, cfg["accel_noise_std"])
-        self.applied_msg = Vector3Stamped()
-        self.applied_msg.header.frame_id = cfg["frame_id"]
-        self.tyre_msg = WrenchStamped()
-        self.tyre_msg.header.frame_id = "wheel"
-        self.exit_code = 0
-        self.finished = False
-        self._ending = False       # cleanup: the drive ends, the node stays (unconfigured)
-        self.create_timer(1.0, self._publish_diagnostics)
-        self.cmd_conflict = ""   # non-empty: more than one publisher on the command topic
-        self.create_timer(0.1, self._check_command_publishers)
-        self.get_logger().info(
-            f"plant ready: dt={self.dt_s * 1e3:g} ms, command timeout {self.timeout_steps} steps"
-            f", duration {cfg['duration_s'] or 'unbounded'} s")
-
-    def _new_drive(self) -> None:
-        """A plant at rest, counters at zero, no command held: the state of a new drive."""
-        cfg = self.cfg
-        self.device = SeatDevice(self.params, self.dt_s, self.timeout_steps,
-                                 accel_noise_std=cfg["accel_noise_std"],
-                                 accel_bias=cfg["accel_bias"], noise_seed=cfg["noise_seed"])
-        self.rules = self.device.rules
-        self.model = self.device.model
         self._stamp0_ns = 0
         self._k = -1
-        self._activate_pending = False
+        self._pub_wall = np.zeros(_LAT_RING, dtype=np.int64)  # system-clock publish times
         self.latency = LatencyRing(_LAT_RING)
         # the device's counters (steps, missed, fail-passive, refused commands, lost contact)
         # and the node's own
@@ -138,48 +145,23 @@ class SimNode(ManagedNode):
         n_rec = self.max_steps + 2 if (cfg["timing_file"] and self.max_steps) else 0
         self.rec_wake_ns = np.zeros(n_rec, dtype=np.int64)   # loop wake time per state k
         self.rec_lat_ns = np.full(n_rec, -1, dtype=np.int64)  # command latency for state k
+        self.state_msg = self._make_state_msg()
+        self.imu_msg = imu_message(cfg["frame_id"], cfg["accel_noise_std"])
+        self.floor_msg = imu_message(FRAME_BODY, cfg["accel_noise_std"])
+        self.applied_msg = Vector3Stamped()
+        self.applied_msg.header.frame_id = cfg["frame_id"]
+        self.tyre_msg = WrenchStamped()
+        self.tyre_msg.header.frame_id = "wheel"
+        self.exit_code = 0
+        self.finished = False
         self._running = True
+        self.create_timer(1.0, self._publish_diagnostics)
+        self.cmd_conflict = ""   # non-empty: more than one publisher on the command topic
+        self.create_timer(0.1, self._check_command_publishers)
         self._thread = threading.Thread(target=self._loop, name="seat_sim_loop", daemon=True)
-
-    # ---------------------------------------------------------------- lifecycle
-    def _on_configure(self) -> str | None:
-        if self.finished:
-            return "the drive is over"
-        if not self._thread.is_alive():
-            self._thread.start()           # waits for the graph, then steps with u = 0
-        return None
-
-    def _on_activate(self) -> str | None:
-        self._activate_pending = True      # the loop forgets older commands at its next step
-        return None
-
-    def _on_cleanup(self) -> str | None:
-        if self._thread.is_alive():
-            self._ending = True
-            self._running = False
-            self._thread.join(timeout=30.0)
-            if self._thread.is_alive():
-                return "the plant loop did not stop within 30 s"
-            self._ending = False
-        if not self.finished:
-            self._new_drive()
-        return None
-
-    def _on_shutdown(self) -> str | None:
-        self._running = False               # the loop ends the drive; the process exits
-        if not self._thread.is_alive():
-            self.finished = True
-        return None
-
-    def _lifecycle_step(self, k: int) -> bool:
-        """At the top of a step (loop thread): whether the step is active, read once, so
-        the whole step sees one state. The first active step forgets every command that
-        answers a sample before k: only commands computed while active apply."""
-        active = self.active
-        if active and self._activate_pending:
-            self._activate_pending = False
-            self.rules.restart(k)
-        return active
+        self.get_logger().info(
+            f"plant ready: dt={self.dt_s * 1e3:g} ms, command timeout {self.timeout_steps} steps"
+            f", duration {cfg['duration_s'] or 'unbounded'} s")
 
     # ---------------------------------------------------------------- messages
     def _make_state_msg(self) -> JointState:
@@ -251,7 +233,7 @@ class SimNode(ManagedNode):
 
     # ---------------------------------------------------------------- loop
     def on_spin_start(self) -> None:
-        self.autostart()
+        self._thread.start()
 
     def _wait_for_graph(self) -> bool:
         deadline = time.monotonic() + self.cfg["wait_for_graph_s"]
@@ -312,13 +294,12 @@ class SimNode(ManagedNode):
             if n_steps > 1:                # overrun: integrate the missed steps, skip ahead
                 c["overruns"] += 1
                 c["overrun_steps"] += n_steps - 1
-            active = self._lifecycle_step(k)
             self._take_commands()
             if self.rules.j != k and grace_s > 0.0:
                 waiter.wait(grace_s)       # the answer to state k is usually microseconds away
                 self._take_commands()
             for _ in range(n_steps):
-                k = self._step(k, t0, active)
+                k = self._step(k, t0)
                 if self.max_steps and k >= self.max_steps:
                     break
             if self.max_steps and k >= self.max_steps:
@@ -347,9 +328,8 @@ class SimNode(ManagedNode):
                 deadline = time.monotonic() + wait_s
                 while k > self.road_hi and self._running and time.monotonic() < deadline:
                     time.sleep(0.0005)
-            active = self._lifecycle_step(k)
             self._take_commands()
-            if not silent and self.rules.j != k and active:
+            if not silent and self.rules.j != k:
                 deadline = time.monotonic() + wait_s
                 while self.rules.j != k and self._running:
                     left = deadline - time.monotonic()
@@ -363,9 +343,7 @@ class SimNode(ManagedNode):
                 silent = False
             if not self._running:
                 break
-            if not active:
-                time.sleep(self.dt_s)   # inactive: nothing to wait for; keep to real time
-            k = self._step(k, t0, active)
+            k = self._step(k, t0)
             self._publish_clock(k)
             if k % LOCKSTEP_FLUSH_STEPS == 0:
                 # flow control: running faster than real time, a lagging recorder must not
@@ -383,7 +361,7 @@ class SimNode(ManagedNode):
         self.get_logger().info(f"drive complete: {k} steps; " + ", ".join(
             f"{n}={v}" for n, v in self.counters.items()))
 
-    def _step(self, k: int, t0_ns: int, active: bool = True) -> int:
+    def _step(self, k: int, t0_ns: int) -> int:
         """Step k -> k+1 with the command the device's rules select; publish the record and
         state k+1. Returns k + 1."""
         c = self.counters
@@ -393,8 +371,7 @@ class SimNode(ManagedNode):
         else:
             zeta = self.road[k % _ROAD_RING]
         events = c["fail_passive_events"]
-        u, why, age = self.device.step(k, zeta, conflict=bool(self.cmd_conflict),
-                                       inactive=not active)
+        u, why, age = self.device.step(k, zeta, conflict=bool(self.cmd_conflict))
         if c["fail_passive_events"] != events:
             self._report_fail_passive(age if age >= 0 else k)
         # the plant's own record of what it applied over step k -> k+1
@@ -466,7 +443,6 @@ class SimNode(ManagedNode):
         values = dict(c)
         values.update(self.latency.percentiles_ms())
         values["sim_time_s"] = max(self._k, 0) * self.dt_s
-        values["lifecycle"] = self.state_label()
         if self.cmd_conflict:
             level, msg = ERROR, (f"several publishers on {TOPICS.command} ({self.cmd_conflict})"
                                  ": applying u = 0")
@@ -474,10 +450,7 @@ class SimNode(ManagedNode):
             level, msg = ERROR, (f"stale command: no fresh {TOPICS.command}; applying u = 0 "
                                  "(fail-passive)")
         elif self._k < 0:
-            level, msg = WARN, ("waiting for road and controller" if self._thread.is_alive()
-                                else f"{self.state_label()}: not stepping")
-        elif not self.active:
-            level, msg = WARN, f"{self.state_label()}: actuator off, applying u = 0"
+            level, msg = WARN, "waiting for road and controller"
         elif c["cmd_nan"] or c["cmd_foreign"] or c["cmd_frame"] or c["road_late"]:
             level, msg = WARN, "running; bad or foreign commands or late road samples counted"
         else:
@@ -501,10 +474,9 @@ class SimNode(ManagedNode):
                                           f"10 s: {', '.join(late)}")
         except Exception:
             pass
-        if not self._ending:
-            self.finished = True   # run_node stops spinning and shuts down cleanly
+        self.finished = True   # run_node stops spinning and shuts down cleanly
 
-    def on_exit(self) -> None:
+    def on_shutdown(self) -> None:
         self._running = False
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout=1.0)

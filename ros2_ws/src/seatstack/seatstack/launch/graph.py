@@ -44,18 +44,18 @@ NODES = (
     NodeSpec("recorder", "seatstack.nodes.recorder_node",
              "seatstack.nodes.recorder_params:RECORDER_PARAMS"),
     NodeSpec("comfort_monitor", "seat_control.nodes.comfort_monitor_node",
-             "seat_control.nodes.monitor_params:MONITOR_PARAMS"),
+             "seat_control.nodes.comfort_monitor_node:MONITOR_PARAMS"),
     NodeSpec("lqr_controller", "seat_control.nodes.controller_node",
-             "seat_control.nodes.controller_params:CONTROLLER_PARAMS"),
-    NodeSpec("road_profile", "road_profile.nodes.road_node", "road_profile.nodes.road_params:ROAD_PARAMS"),
-    NodeSpec("seat_sim", "seat_sim.nodes.sim_node", "seat_sim.nodes.sim_params:SIM_PARAMS"),
+             "seat_control.nodes.controller_node:CONTROLLER_PARAMS"),
+    NodeSpec("road_profile", "road_profile.nodes.road_node", "road_profile.nodes.road_node:ROAD_PARAMS"),
+    NodeSpec("seat_sim", "seat_sim.nodes.sim_node", "seat_sim.nodes.sim_node:SIM_PARAMS"),
 )
 
 #: ``--plant driver``: the actuator driver replaces the simulator (with the hardware emulator,
 #: a separate non-ROS process, behind it); the road node is not needed (the emulator
 #: computes the road), controller, monitor and recorder are unchanged.
 DRIVER_NODE = NodeSpec("seat_driver", "seat_hardware.nodes.driver_node",
-                       "seat_hardware.nodes.driver_params:DRIVER_PARAMS")
+                       "seat_hardware.nodes.driver_node:DRIVER_PARAMS")
 
 
 def graph_nodes(plant: str = "sim") -> tuple[NodeSpec, ...]:
@@ -185,7 +185,7 @@ def build_params(opt: RunOptions) -> dict[str, dict]:
         raise LaunchError(f"--namespace {opt.namespace!r} is not a ROS namespace: give an "
                           "absolute name like /bench1 or /bus/seat_2 (letters, digits, _; "
                           "no part may start with a digit)")
-    from seat_control.laws import CONTROLLERS
+    from seat_control.controllers import CONTROLLERS
     if opt.controller not in CONTROLLERS:
         raise LaunchError(f"--controller must be one of {', '.join(CONTROLLERS)}, "
                           f"got {opt.controller!r}")

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Any, Iterable, Mapping
 
 from seat_common.bag.msgdefs import normalize_type_name
-from seat_common.bag.metadata import MIN_SPLIT_SIZE_BYTES
+from seat_common.bag.writer import MIN_SPLIT_SIZE_BYTES
 from seat_common.paramspec import ParamSpec, ParamSpecError
 from seatstack.errors import BagError, LaunchError
 
