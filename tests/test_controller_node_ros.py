@@ -61,22 +61,28 @@ def test_a_burst_of_changes_ends_with_the_last_design_and_reaches_the_filter(nod
 
 
 def test_a_malformed_state_does_not_reach_the_filter(node_factory):
+    from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
     node = node_factory()
+
+    def received(msg):                    # the bytes on the wire, read as the loop reads them
+        return node._read(serialize_message(msg))
+
     bad = JointState()
     bad.header.frame_id = node.cmd.header.frame_id
     bad.position = [0.0]                  # one joint: _kalman_measure would index [1]
-    assert not node._usable(bad)
+    assert not node._usable(received(bad))
     with pytest.raises(IndexError):      # what the loop thread met before the check
-        node._kalman_measure(bad)
+        node._kalman_measure(received(bad))
     other = JointState()
     other.header.frame_id = "another_seat"
     other.position, other.velocity, other.effort = [0.0] * 3, [0.0] * 3, [0.0] * 3
-    assert not node._usable(other)
+    assert not node._usable(received(other))
     ok = JointState()
     ok.header.frame_id = node.cmd.header.frame_id
     ok.position, ok.velocity, ok.effort = [0.0] * 3, [0.0] * 3, [0.0] * 3
-    assert node._usable(ok)
+    assert node._usable(received(ok))
+    assert node._read(serialize_message(ok)[:20]) is None    # truncated: not a state
 
 
 def test_read_only_parameters_are_refused_and_dynamic_ones_act(node_factory):

@@ -207,6 +207,7 @@ def test_the_nodes_filter_is_the_estimator_object_and_a_redesign_reaches_it():
     is measured with the newest one (counted)."""
     import rclpy
     from rclpy.parameter import Parameter
+    from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
 
     from seat_control.controllers import make_controller
@@ -238,7 +239,8 @@ def test_the_nodes_filter_is_the_estimator_object_and_a_redesign_reaches_it():
                 msg.header.stamp.nanosec = t
                 msg.position = [stroke + 0.1, 0.1, 0.05]
                 msg.velocity, msg.effort = [0.0] * 3, [0.0]
-                u = node._kalman_command(msg)
+                # the bytes a subscriber receives, read as the loop reads them
+                u = node._kalman_command(node._read(serialize_message(msg)))
                 y = np.array([a_seat, msg.position[0] - msg.position[1], a_floor])
                 return u, y
 

@@ -20,11 +20,12 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["FAST_TYPES", "MAX_LAYOUTS", "CdrError", "Layout", "Walker", "decode_batch",
-           "walk", "read_at"]
+__all__ = ["FAST_TYPES", "MAX_LAYOUTS", "CdrError", "Layout", "Walker", "RoadChunkReader",
+           "JointStateView", "JointStateReader", "decode_batch", "walk", "read_at"]
 
 #: Layouts per batch tried vectorised before finishing the batch message by message.
 MAX_LAYOUTS = 32
@@ -328,3 +329,139 @@ def decode_batch(type_name: str, buf: np.ndarray, starts: np.ndarray,
         mask[np.searchsorted(remaining, cand)] = False
         remaining = remaining[mask]
     return cols, ok, frames
+
+
+class RoadChunkReader:
+    """Read /road/profile chunks (``trajectory_msgs/JointTrajectory``) from their CDR bytes,
+    without building message objects: the plant's road subscription takes raw bytes.
+
+    A chunk is walked once per layout (its length and the bytes of every string and
+    sequence length); the offsets of each point's ``positions[0]`` and ``time_from_start``
+    are kept, and every later chunk with the same size and layout bytes is read with three
+    numpy gathers. The road node sends one layout per chunk length, so in a drive this walks
+    once or twice. ``tests/test_cdr_template.py`` checks it against rclpy's deserialiser.
+    """
+
+    def __init__(self, max_layouts: int = 8) -> None:
+        self._layouts: dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                            np.ndarray, str]]] = {}
+        self._max = max_layouts
+
+    def read(self, data: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(t_ns, z_m, has_z)`` of one chunk's points: ``time_from_start`` [ns] (int64),
+        ``positions[0]`` [m] (NaN where a point has no position) and which points have one.
+
+        Raises
+        ------
+        CdrError
+            If the bytes are not a plain-CDR JointTrajectory.
+        """
+        buf = np.frombuffer(data, dtype=np.uint8)
+        for keys, key_bytes, zpos, tpos, has_z, end in self._layouts.get(len(data), ()):
+            if np.array_equal(buf[keys], key_bytes):
+                return self._gather(buf, zpos, tpos, has_z, end)
+        lay = self._walk(bytes(data))
+        cached = self._layouts.setdefault(len(data), [])
+        if len(cached) < self._max:
+            cached.append(lay)
+        return self._gather(buf, *lay[2:])
+
+    @staticmethod
+    def _gather(buf, zpos, tpos, has_z, end):
+        z = np.full(has_z.size, np.nan)
+        z[has_z] = read_at(buf, zpos, end + "f8")
+        t = read_at(buf, tpos, end + "i4").astype(np.int64) * 1_000_000_000 + read_at(
+            buf, tpos + 4, end + "u4").astype(np.int64)
+        return t, z, has_z
+
+    @staticmethod
+    def _walk(data: bytes):
+        w = Walker(data)
+        w.header()
+        for _ in range(w.length()):              # joint_names
+            w.string()
+        zpos, tpos, has_z = [], [], []
+        for _ in range(w.length()):              # points
+            n = w.length()                       # positions
+            if n:
+                w._align(8)
+                w._need(8 * n)
+                zpos.append(w.pos)
+                w.pos += 8 * n
+            has_z.append(n > 0)
+            for _seq in range(3):                # velocities, accelerations, effort
+                w.skip(8, w.length())
+            w._align(4)
+            w._need(8)
+            tpos.append(w.pos)
+            w.pos += 8
+        keys = np.unique(np.array(w.keys, dtype=np.int64))
+        raw = np.frombuffer(data, dtype=np.uint8)
+        return (keys, raw[keys].copy(), np.array(zpos, dtype=np.int64),
+                np.array(tpos, dtype=np.int64), np.array(has_z, dtype=bool), w.end)
+
+
+class JointStateView(NamedTuple):
+    """The fields of one ``sensor_msgs/JointState`` that the controller reads: stamp (sec,
+    nanosec), frame_id, and the position [m], velocity [m/s] and effort [N] tuples."""
+
+    sec: int
+    nanosec: int
+    frame_id: str
+    position: tuple
+    velocity: tuple
+    effort: tuple
+
+
+class JointStateReader:
+    """``JointState`` CDR bytes -> :class:`JointStateView`, for a 1 kHz subscriber that takes
+    raw bytes: rclpy's deserialisation into a message object (three array.array sequences,
+    a list of name strings) cost the controller's loop ~0.1 ms per state on the bench box.
+
+    Each layout (size, frame_id, joint names, sequence lengths) is walked once; a later
+    message of the same size is checked against the layout's bytes (a few slice compares)
+    and read with ``struct.unpack_from``. Any valid JointState is read, whatever its
+    lengths; ``tests/test_cdr_template.py`` checks it against rclpy's deserialiser.
+    """
+
+    def __init__(self, max_layouts: int = 8) -> None:
+        self._layouts: dict[int, list] = {}
+        self._max = max_layouts
+
+    def read(self, data: bytes) -> JointStateView:
+        """Raises :class:`CdrError` if ``data`` is not a plain-CDR JointState."""
+        for segs, frame, end, seqs in self._layouts.get(len(data), ()):
+            if all(data[a:b] == v for a, b, v in segs):
+                break
+        else:
+            segs, frame, end, seqs = lay = self._walk(bytes(data))
+            cached = self._layouts.setdefault(len(data), [])
+            if len(cached) < self._max:
+                cached.append(lay)
+        sec, nsec = struct.unpack_from(end + "iI", data, 4)
+        p, v, e = (st.unpack_from(data, at) for st, at in seqs)
+        return JointStateView(sec, nsec, frame, p, v, e)
+
+    @staticmethod
+    def _walk(data: bytes):
+        w = Walker(data)
+        frame = w.header()
+        for _ in range(w.length()):              # name
+            w.string()
+        seqs = []
+        for _ in range(3):                       # position, velocity, effort
+            n = w.length()
+            if n:
+                w._align(8)
+                w._need(8 * n)
+            seqs.append((struct.Struct(f"{w.end}{n}d"), w.pos))
+            w.pos += 8 * n
+        offs = sorted(set(w.keys))
+        segs, i = [], 0
+        while i < len(offs):                     # contiguous runs of layout bytes
+            j = i
+            while j + 1 < len(offs) and offs[j + 1] == offs[j] + 1:
+                j += 1
+            segs.append((offs[i], offs[j] + 1, data[offs[i]:offs[j] + 1]))
+            i = j + 1
+        return segs, frame, w.end, seqs

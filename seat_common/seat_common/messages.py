@@ -1,9 +1,18 @@
-"""Message builders shared by the plant adapters (simulator and driver)."""
+"""Message builders shared by the plant adapters (simulator and driver) and the controller:
+the reusable messages and the pre-serialised templates of the 1 kHz topics
+(docs/interfaces.md lists the fields)."""
 from __future__ import annotations
 
-from sensor_msgs.msg import Imu
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+from sensor_msgs.msg import Imu, JointState
 
-__all__ = ["imu_message"]
+from seat_common.cdrtemplate import CdrTemplate
+from seat_common.interfaces import STATE_JOINTS
+
+__all__ = ["imu_message", "imu_template", "state_template", "vector_template",
+           "tyre_template", "TYRE_FRAME"]
+
+TYRE_FRAME = "wheel"   # frame of /bus/tyre_force
 
 
 def imu_message(frame_id: str, accel_noise_std: float) -> Imu:
@@ -17,3 +26,35 @@ def imu_message(frame_id: str, accel_noise_std: float) -> Imu:
     var = accel_noise_std ** 2
     m.linear_acceleration_covariance = [var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, var]
     return m
+
+
+def imu_template(frame_id: str, accel_noise_std: float) -> CdrTemplate:
+    """:func:`imu_message` as a template; encode(sec, nanosec, a_z [m/s^2])."""
+    return CdrTemplate(imu_message(frame_id, accel_noise_std), ["linear_acceleration.z"])
+
+
+def state_template(frame_id: str) -> CdrTemplate:
+    """``sensor_msgs/JointState`` of /seat/state (joints ``STATE_JOINTS``); encode(sec,
+    nanosec, z1, z2, z3 [m], z1', z2', z3' [m/s], f_a [N], 0.0, tyre force [N])."""
+    m = JointState()
+    m.header.frame_id = frame_id
+    m.name = list(STATE_JOINTS)
+    m.position = m.velocity = m.effort = [0.0, 0.0, 0.0]
+    return CdrTemplate(m, [f"{s}[{i}]" for s in ("position", "velocity", "effort")
+                           for i in range(3)])
+
+
+def vector_template(frame_id: str) -> CdrTemplate:
+    """``geometry_msgs/Vector3Stamped`` (/seat/actuator_cmd, /seat/applied); encode(sec,
+    nanosec, x, y, z)."""
+    m = Vector3Stamped()
+    m.header.frame_id = frame_id
+    return CdrTemplate(m, ["vector.x", "vector.y", "vector.z"])
+
+
+def tyre_template() -> CdrTemplate:
+    """``geometry_msgs/WrenchStamped`` of /bus/tyre_force in frame ``TYRE_FRAME``;
+    encode(sec, nanosec, F_z [N])."""
+    m = WrenchStamped()
+    m.header.frame_id = TYRE_FRAME
+    return CdrTemplate(m, ["wrench.force.z"])

@@ -6,6 +6,7 @@ from __future__ import annotations
 import gc
 import os
 import signal
+import socket
 import sys
 import threading
 from typing import Callable, Iterable
@@ -21,7 +22,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from seat_common.interfaces import QosSpec
 from seat_common.paramspec import ParamSpec, ParamSpecError, validate_value
 
-__all__ = ["qos_profile", "declare_params", "check_unknown_overrides", "param_values",
+__all__ = ["qos_profile", "mark_finished", "declare_params", "check_unknown_overrides", "param_values",
            "Diagnostics", "apply_rt_settings", "apply_rt_params", "middleware_threads", "rt_permission",
            "flush_publishers",
            "run_node", "StartupError", "OK", "WARN", "ERROR", "reject_invalid", "run_nodes"]
@@ -410,10 +411,16 @@ def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None
         gc.collect()
         if all(getattr(n, "cfg", {}).get("freeze_gc", False) for n in nodes):
             gc.freeze()   # start-up objects leave the collector's generations (no scans)
-        # spin until shutdown, or until a node says it is finished (e.g. end of drive)
+        # spin until shutdown, or until a node says it is finished (e.g. end of drive). The
+        # executor sleeps until there is work: a signal or mark_finished() wakes it through a
+        # guard condition (each idle wake-up of rclpy's executor costs ~1 ms of Python; a
+        # 50 ms poll took 1.4 % of a core per process).
+        wake = _wake_on_signals(nodes[0])
+        for n in nodes:
+            n.wake_executor = wake.trigger
         while rclpy.ok() and not _STOP.is_set() \
                 and not any(getattr(n, "finished", False) for n in nodes):
-            executor.spin_once(timeout_sec=0.05)
+            executor.spin_once(timeout_sec=_SPIN_TIMEOUT_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -428,6 +435,53 @@ def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None
         if rclpy.ok():
             rclpy.try_shutdown()
     return code
+
+
+#: Longest sleep of the spin loop [s] when nothing wakes it (a backstop only).
+_SPIN_TIMEOUT_S = 1.0
+_WAKE_SOCKETS: list = []
+
+
+def mark_finished(node: Node) -> None:
+    """Say that ``node`` is done (e.g. end of drive): :func:`run_nodes` stops spinning and
+    shuts the process down cleanly. Safe from any thread."""
+    node.finished = True
+    wake = getattr(node, "wake_executor", None)
+    if wake is not None:
+        wake()
+
+
+def _wake_on_signals(node: Node):
+    """A guard condition that wakes the executor, triggered by every signal delivered.
+
+    Python runs a signal handler only when the main thread is back in the interpreter, and
+    the main thread sleeps in the executor's wait. ``signal.set_wakeup_fd`` makes the C-level
+    handler write a byte to a socket at once; a small thread waits on it and triggers the
+    guard condition, the wait returns, and the handler (``_request_stop``) runs.
+    """
+    wake = node.create_guard_condition(lambda: None)
+    r, w = socket.socketpair()
+    w.setblocking(False)
+    _WAKE_SOCKETS[:] = [r, w]      # alive as long as the process: the fd must stay open
+    try:
+        signal.set_wakeup_fd(w.fileno(), warn_on_full_buffer=False)
+    except ValueError:            # not the main thread (a test harness): poll at the timeout
+        return wake
+
+    def watch() -> None:
+        while True:
+            try:
+                if not r.recv(64):
+                    return
+            except OSError:
+                return
+            try:
+                wake.trigger()
+            except Exception:      # destroyed at shutdown
+                return
+
+    threading.Thread(target=watch, name="signal_wakeup", daemon=True).start()
+    return wake
 
 
 def _exit_after(seconds: float, code: int) -> None:

@@ -13,8 +13,8 @@ blocks of ``_BLOCK_S`` of drive with one vectorised road_time_series call, and e
 chunks are encoded to CDR at once with numpy into a fixed template (every full chunk has the
 same layout), then published as serialized bytes, so no Python message object is built per
 chunk or per point. One timer (``_TICK_S``, 100 ms) publishes the chunks that came due since
-the last tick (10 of 10 ms: the chunks stay small, so the plant never deserialises more than
-10 points at a time) in a burst, and the diagnostics once a second. Each executor wake-up
+the last tick (one 100 ms chunk by default; the plant reads chunks as raw CDR, so their size
+costs it little) in a burst, and the diagnostics once a second. Each executor wake-up
 costs 0.5-1 ms of CPU on the 2-core bench box, a publish 0.1-0.2 ms.
 """
 from __future__ import annotations
@@ -30,6 +30,7 @@ from trajectory_msgs.msg import JointTrajectory
 from road_profile.csv_road import MeasuredRoad
 from road_profile.synthesis import RoadSpec, SyntheticRoad
 from road_profile.timebase import n_samples_for, road_time_series
+from seat_common.cdrtemplate import find_unique
 from seat_common.interfaces import ROAD_QOS, TOPICS
 from seat_common.node import (OK, Diagnostics, StartupError, apply_rt_params,
                                    declare_params, qos_profile, run_node)
@@ -62,7 +63,7 @@ ROAD_PARAMS = (
               "s", lo=0.0),
     ParamSpec("distance_m", 0.0, "samples to publish, as distance (0 = duration or forever)",
               "m", lo=0.0),
-    ParamSpec("chunk_s", 0.01, "duration of one published chunk", "s", lo=0.001, hi=10.0),
+    ParamSpec("chunk_s", 0.1, "duration of one published chunk", "s", lo=0.001, hi=10.0),
     ParamSpec("lead_s", 1.0, "how far ahead of real time the road is published", "s", lo=0.0,
               hi=30.0),
 ) + RT_PARAMS
@@ -188,13 +189,9 @@ class ChunkEncoder:
         raw = serialize_message(msg)
         pos, secs = [], []
         for z, sec, ns in marks:
-            pz = raw.find(struct.pack("<d", z))
-            ps = raw.find(struct.pack("<iI", sec, ns))
-            if pz < 0 or ps < 0 or raw.count(struct.pack("<d", z)) != 1:
-                raise RuntimeError("JointTrajectory's CDR layout is not the one expected "
-                                   "(little-endian, fixed point layout)")
-            pos.append(pz)
-            secs.append(ps)
+            pos.append(find_unique(raw, struct.pack("<d", z), "JointTrajectory.positions"))
+            secs.append(find_unique(raw, struct.pack("<iI", sec, ns),
+                                    "JointTrajectory.time_from_start"))
         # serialize_message over-allocates its buffer: the message ends with the last
         # point's time_from_start; the padding after the two strings is left as rclpy wrote
         # it (CDR readers skip padding)

@@ -23,6 +23,8 @@ from seat_control.controllers import (CONTROLLERS, DEFAULT_SKYHOOK_C, feedback_c
                                       make_controller)
 from seat_control.lqr import PAPER_WEIGHTS, BrysonWeights
 from seat_common.loop import freeze_gc
+from seat_common.cdr import CdrError, JointStateReader, JointStateView
+from seat_common.messages import vector_template
 from seat_common.interfaces import (CMD_NOTICE_PASSIVE, CONTROL_PUB, CONTROL_SUB, FRAME_SEAT,
                                     TOPICS, QosSpec)
 from seat_common.node import (ERROR, OK, WARN, Diagnostics, StartupError,
@@ -115,10 +117,13 @@ class ControllerNode(Node):
         self.diag = Diagnostics(self)
         # the loop thread waits on the state subscription itself (see seat_sim polling.py):
         # one wake-up per state, no executor dispatch on the 1 kHz path
+        # raw bytes, read by JointStateReader: no message object per state
         self.state_sub = PolledSubscription(self, JointState, TOPICS.state,
-                                            qos_profile(self._sample_qos()))
+                                            qos_profile(self._sample_qos()), raw=True)
+        self.state_reader = JointStateReader()
         self.cmd = Vector3Stamped()
         self.cmd.header.frame_id = self.cfg["frame_id"]
+        self.cmd_cdr = vector_template(self.cfg["frame_id"])   # the 1 kHz answer, as CDR
         self.x = np.zeros(7)
         self.last_state_mono = 0.0
         self.stale = False
@@ -183,14 +188,28 @@ class ControllerNode(Node):
                 r = take()
                 if r is None:
                     break
-                if latest is not None and self.kf is not None and self._usable(latest):
-                    self._kalman_skip(latest)   # the filter sees every sample, in order
+                if latest is not None and self.kf is not None:
+                    s = self._read(latest)
+                    if s is not None and self._usable(s):
+                        self._kalman_skip(s)    # the filter sees every sample, in order
                 latest, n = r[0], n + 1
             if latest is None:
                 continue
             if n > 1:
                 c["states_skipped"] += n - 1   # only the newest state is worth answering
-            self._on_state(latest)
+            s = self._read(latest)
+            if s is None:
+                c["states"] += 1
+                c["state_malformed"] += 1
+                continue
+            self._on_state(s)
+
+    def _read(self, data: bytes) -> JointStateView | None:
+        """The state in ``data`` (CDR), or None if it is not a JointState."""
+        try:
+            return self.state_reader.read(data)
+        except CdrError:
+            return None
 
     # -------------------------------------------------------------- design
     def _design_kalman(self, cfg: dict) -> None:
@@ -229,7 +248,7 @@ class ControllerNode(Node):
         self.get_logger().info(f"estimator: steady-state Kalman filter, {kd.n_states} states"
                                f", sensors {', '.join(kd.sensors.sensors)}")
 
-    def _kalman_measure(self, msg: JointState) -> bool:
+    def _kalman_measure(self, msg: JointStateView) -> bool:
         """Fill ``kf_y`` = [seat accel, stroke, floor accel(, force)] for state ``msg``;
         False if there is no measurement (no filter step then).
 
@@ -248,8 +267,7 @@ class ControllerNode(Node):
                     break
                 st = r[0].header.stamp
                 put(slot, st.sec * 1_000_000_000 + st.nanosec, read(r[0]))
-        st = msg.header.stamp
-        t = st.sec * 1_000_000_000 + st.nanosec
+        t = msg.sec * 1_000_000_000 + msg.nanosec
         put(self._kf_stroke, t, msg.position[0] - msg.position[1])   # NaN: ignored
         if self._kf_force is not None:
             f = msg.effort[0]                               # actuator force F_a [N]
@@ -261,14 +279,14 @@ class ControllerNode(Node):
             self.counters["imu_unmatched"] += held
         return held >= 0
 
-    def _kalman_skip(self, msg: JointState) -> None:
+    def _kalman_skip(self, msg: JointStateView) -> None:
         """A state not answered (the loop fell behind): update and predict with the command
         the plant actually held."""
         if self._kalman_measure(msg):
             self.kf.update(self.kf_y)
             self.kf.predict(self.cmd.vector.z)
 
-    def _kalman_command(self, msg: JointState) -> float:
+    def _kalman_command(self, msg: JointStateView) -> float:
         """u from the Kalman estimate of state ``msg``."""
         if not self._kalman_measure(msg):
             return 0.0
@@ -361,25 +379,25 @@ class ControllerNode(Node):
         self.get_logger().info(f"redesigned {law.name}: K = {np.array2string(self.K, precision=4)}")
 
     # -------------------------------------------------------------- control
-    def _usable(self, msg: JointState) -> bool:
+    def _usable(self, msg: JointStateView) -> bool:
         """Three joints with position, velocity and effort, in this seat's frame."""
         return (len(msg.position) == 3 and len(msg.velocity) == 3 and len(msg.effort) >= 1
-                and msg.header.frame_id == self.cmd.header.frame_id)
+                and msg.frame_id == self.cmd.header.frame_id)
 
-    def _on_state(self, msg: JointState) -> None:
+    def _on_state(self, msg: JointStateView) -> None:
         c = self.counters
         c["states"] += 1
         p, v, e = msg.position, msg.velocity, msg.effort
         if len(p) != 3 or len(v) != 3 or len(e) < 1:
             c["state_malformed"] += 1
             return
-        if msg.header.frame_id != self.cmd.header.frame_id:
+        if msg.frame_id != self.cmd.header.frame_id:
             c["state_frame"] += 1        # not this seat's state: not answered
             return
         x = self.x
         x[0], x[1], x[2], x[3], x[4], x[5], x[6] = p[0], v[0], p[1], v[1], p[2], v[2], e[0]
         cmd = self.cmd
-        cmd.header.stamp = msg.header.stamp
+        cmd.header.stamp.sec, cmd.header.stamp.nanosec = msg.sec, msg.nanosec
         if self.kf is not None:
             u = self._kalman_command(msg)
         elif not (math.isfinite(x[0] + x[1] + x[2] + x[3] + x[4] + x[5] + x[6])):
@@ -388,7 +406,7 @@ class ControllerNode(Node):
         else:
             u = feedback_command(self.K, x, self.stroke_limit_m, self.stroke_taper)
         cmd.vector.z = u
-        self.pub.publish(cmd)
+        self.pub.publish(self.cmd_cdr.encode(msg.sec, msg.nanosec, 0.0, 0.0, u))
         c["commands"] += 1
         if u == 1.0 or u == -1.0:
             c["saturated"] += 1

@@ -53,7 +53,7 @@ from seat_common.paramspec import RT_PARAMS, ParamSpec
 
 from seat_common.node import (ERROR, LOCKSTEP_FLUSH_STEPS, OK, WARN, Diagnostics,
                      StartupError, apply_rt_params, apply_rt_settings, declare_params,
-                     flush_publishers, qos_profile, run_node)
+                     flush_publishers, mark_finished, qos_profile, run_node)
 from seat_common.polling import PolledSubscription, SubscriptionWaiter
 from seat_common.loop import LatencyRing, freeze_gc
 from seat_common.messages import imu_message
@@ -689,7 +689,7 @@ class DriverNode(Node):
             self._publish_diagnostics()
         except Exception:
             pass
-        self.finished = True   # run_node stops spinning and shuts down cleanly
+        mark_finished(self)    # run_node stops spinning and shuts down cleanly
 
     def _go_passive(self) -> None:
         """Tell the device to go passive and that this host is no longer ready."""

@@ -24,15 +24,16 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
+from seat_common.cdr import CdrError, RoadChunkReader
 from seat_common.deadline import wait_for_deadline
 from seat_common.interfaces import (CLOCK_QOS, CMD_NOTICE_PASSIVE, COMMAND_TIMEOUT_S,
                                     CONTROL_SUB, FRAME_BODY, FRAME_SEAT, LOCKSTEP_SUB,
-                                    RECORDED_PUB, ROAD_QOS, STATE_JOINTS, TOPICS)
+                                    RECORDED_PUB, ROAD_QOS, TOPICS)
 from seat_common.loop import LatencyRing, freeze_gc
-from seat_common.messages import imu_message
+from seat_common.messages import imu_template, state_template, tyre_template, vector_template
 from seat_common.node import (ERROR, LOCKSTEP_FLUSH_S, LOCKSTEP_FLUSH_STEPS, OK, WARN,
                               Diagnostics, apply_rt_params, declare_params, flush_publishers,
-                              qos_profile, run_node)
+                              mark_finished, qos_profile, run_node)
 from seat_common.paramspec import RT_PARAMS, ParamSpec
 from seat_common.polling import PolledSubscription, SubscriptionWaiter
 from seat_sim.device import WINDOW_SAMPLES, SeatDevice, sample_of_stamp
@@ -125,8 +126,9 @@ class SimNode(Node):
             from rosgraph_msgs.msg import Clock
             self.pub_clock = self.create_publisher(Clock, "/clock", qos_profile(CLOCK_QOS))
             self.clock_msg = Clock()
+        self.road_reader = RoadChunkReader()
         self.create_subscription(JointTrajectory, TOPICS.road, self._on_road,
-                                 qos_profile(ROAD_QOS))
+                                 qos_profile(ROAD_QOS), raw=True)
 
         # road ring buffer, indexed by sample k
         self.road = np.zeros(_ROAD_RING)
@@ -139,19 +141,18 @@ class SimNode(Node):
         # and the node's own
         self.counters = self.device.counters
         self.counters.update(published=0, overruns=0, overrun_steps=0, road_late=0,
-                             cmd_received=0, cmd_frame=0, cmd_conflicts=0,
+                             cmd_received=0, cmd_frame=0, road_malformed=0, cmd_conflicts=0,
                              lockstep_timeouts=0, lockstep_flush_timeouts=0, cmd_notices=0)
         # optional timing record, preallocated (no allocation in the loop)
         n_rec = self.max_steps + 2 if (cfg["timing_file"] and self.max_steps) else 0
         self.rec_wake_ns = np.zeros(n_rec, dtype=np.int64)   # loop wake time per state k
         self.rec_lat_ns = np.full(n_rec, -1, dtype=np.int64)  # command latency for state k
-        self.state_msg = self._make_state_msg()
-        self.imu_msg = imu_message(cfg["frame_id"], cfg["accel_noise_std"])
-        self.floor_msg = imu_message(FRAME_BODY, cfg["accel_noise_std"])
-        self.applied_msg = Vector3Stamped()
-        self.applied_msg.header.frame_id = cfg["frame_id"]
-        self.tyre_msg = WrenchStamped()
-        self.tyre_msg.header.frame_id = "wheel"
+        # the 1 kHz messages are published as pre-serialised CDR (seat_common.cdrtemplate)
+        self.state_cdr = state_template(cfg["frame_id"])
+        self.imu_cdr = imu_template(cfg["frame_id"], cfg["accel_noise_std"])
+        self.floor_cdr = imu_template(FRAME_BODY, cfg["accel_noise_std"])
+        self.applied_cdr = vector_template(cfg["frame_id"])
+        self.tyre_cdr = tyre_template()
         self.exit_code = 0
         self.finished = False
         self._running = True
@@ -163,29 +164,27 @@ class SimNode(Node):
             f"plant ready: dt={self.dt_s * 1e3:g} ms, command timeout {self.timeout_steps} steps"
             f", duration {cfg['duration_s'] or 'unbounded'} s")
 
-    # ---------------------------------------------------------------- messages
-    def _make_state_msg(self) -> JointState:
-        m = JointState()
-        m.header.frame_id = self.cfg["frame_id"]
-        m.name = list(STATE_JOINTS)
-        return m
-
     # ---------------------------------------------------------------- callbacks
-    def _on_road(self, msg: JointTrajectory) -> None:
-        pts = msg.points
-        if not pts:
+    def _on_road(self, data: bytes) -> None:
+        """A road chunk, as CDR bytes (no message object: a 100-point chunk is read in
+        ~50 us instead of ~1.5 ms of deserialisation holding the GIL the loop needs)."""
+        try:
+            t_ns, z, has_z = self.road_reader.read(data)
+        except CdrError as exc:
+            self.counters["road_malformed"] += 1
+            self.get_logger().warning(f"malformed chunk on {TOPICS.road} dropped: {exc}",
+                                      throttle_duration_sec=5.0)
             return
-        d = pts[0].time_from_start
-        k0 = int(round((d.sec * 1_000_000_000 + d.nanosec) / self.dt_ns))
-        for i, p in enumerate(pts):
-            if not p.positions:
-                continue
-            z = p.positions[0]
-            if not math.isfinite(z):
-                z = self.road[(k0 + i - 1) % _ROAD_RING] if k0 + i > 0 else 0.0
-            self.road[(k0 + i) % _ROAD_RING] = z
+        if t_ns.size == 0:
+            return
+        k0 = int(round(int(t_ns[0]) / self.dt_ns))
+        for i in np.flatnonzero(has_z).tolist():
+            zi = z[i]
+            if not math.isfinite(zi):
+                zi = self.road[(k0 + i - 1) % _ROAD_RING] if k0 + i > 0 else 0.0
+            self.road[(k0 + i) % _ROAD_RING] = zi
         if k0 <= self.road_hi + 1:
-            self.road_hi = max(self.road_hi, k0 + len(pts) - 1)
+            self.road_hi = max(self.road_hi, k0 + t_ns.size - 1)
 
     def _take_commands(self) -> None:
         """Drain the command queue (loop thread)."""
@@ -395,41 +394,22 @@ class SimNode(Node):
         x = self.device.x
         a, af, _stroke, tyre_dyn = self.device.sample(zeta)
         sec, nsec = divmod(self._stamp0_ns + k * self.dt_ns, 1_000_000_000)
-        st = self.state_msg
-        st.header.stamp.sec = sec
-        st.header.stamp.nanosec = nsec
-        st.position = [x[Z1], x[Z2], x[Z3]]
-        st.velocity = [x[Z1D], x[Z2D], x[Z3D]]
-        st.effort = [x[FA], 0.0, tyre_dyn]
-        imu = self.imu_msg
-        imu.header.stamp = st.header.stamp
-        imu.linear_acceleration.z = a
-        fl = self.floor_msg
-        fl.header.stamp = st.header.stamp
-        fl.linear_acceleration.z = af
         # the accelerometers first, the state last: whoever answers the state finds the
         # sensor samples of the same step already delivered
-        self.pub_imu.publish(imu)
-        self.pub_floor.publish(fl)
-        ty = self.tyre_msg
-        ty.header.stamp = st.header.stamp
-        ty.wrench.force.z = tyre_dyn
-        self.pub_tyre.publish(ty)
+        self.pub_imu.publish(self.imu_cdr.encode(sec, nsec, a))
+        self.pub_floor.publish(self.floor_cdr.encode(sec, nsec, af))
+        self.pub_tyre.publish(self.tyre_cdr.encode(sec, nsec, tyre_dyn))
+        state = self.state_cdr.encode(sec, nsec, x[Z1], x[Z2], x[Z3], x[Z1D], x[Z2D], x[Z3D],
+                                      x[FA], 0.0, tyre_dyn)
         self._pub_wall[k % _LAT_RING] = time.time_ns()   # latency is measured from here
-        self.pub_state.publish(st)
+        self.pub_state.publish(state)
         self.counters["published"] += 1
 
     def _publish_applied(self, k: int, u: float, why: int, age_steps: int) -> None:
         """/seat/applied for step k -> k+1: stamp of state k, u [-], reason code, age [steps]."""
-        m = self.applied_msg
         sec, nsec = divmod(self._stamp0_ns + k * self.dt_ns, 1_000_000_000)
-        m.header.stamp.sec = sec
-        m.header.stamp.nanosec = nsec
-        v = m.vector
-        v.x = float(why)
-        v.y = float(age_steps)
-        v.z = u
-        self.pub_applied.publish(m)
+        self.pub_applied.publish(self.applied_cdr.encode(sec, nsec, float(why),
+                                                         float(age_steps), u))
 
     def _report_fail_passive(self, age_steps: int) -> None:
         self.diag.publish(
@@ -474,7 +454,7 @@ class SimNode(Node):
                                           f"10 s: {', '.join(late)}")
         except Exception:
             pass
-        self.finished = True   # run_node stops spinning and shuts down cleanly
+        mark_finished(self)    # run_node stops spinning and shuts down cleanly
 
     def on_shutdown(self) -> None:
         self._running = False
