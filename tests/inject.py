@@ -232,12 +232,17 @@ def outsider(args) -> int:
     cmd.vector.z = OUTSIDER_U
     sp = _spin_in_background(rclpy, node)
     seen: set[str] = set()
+    after_match = 0
     while not stop.is_set() and time.monotonic() - t0 < args.seconds:
         seen |= {n for n, _t in node.get_topic_names_and_types()}
         got["command_readers"] = max(got["command_readers"], pub.get_subscription_count())
         cmd.header.stamp = _stamp(time.time_ns())
         pub.publish(cmd)
         got["published"] += 1
+        if args.until_matched and got["states"] >= 1 and got["command_readers"] >= 2:
+            after_match += 1
+            if after_match >= args.until_matched:
+                break
         time.sleep(0.01)
     got["topics"] = sorted(seen)
     sp.shutdown()
@@ -958,6 +963,9 @@ def main(argv: list[str] | None = None) -> int:
     op = sub.add_parser("outsider")
     op.add_argument("--out", required=True)
     op.add_argument("--seconds", type=float, default=10.0)
+    op.add_argument("--until-matched", type=int, default=0, metavar="N",
+                    help="stop N commands after it has a state and two command readers "
+                         "(--seconds is then only the limit)")
     for mode in ("imu", "state", "cmd"):
         ip = sub.add_parser(mode)
         ip.add_argument("--plan", type=json.loads, required=True)

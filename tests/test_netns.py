@@ -91,12 +91,17 @@ def netns():
 
 
 #: the drive [s] and how long each outsider listens and publishes [s] (it starts once the
-#: plant is ready, so it ends inside the drive)
+#: plant is ready, so it ends inside the drive). An outsider that must be kept out listens
+#: for a fixed window; one that may come in (--network) stays until discovery has matched it
+#: and 50 of its commands went out after that, with the window only as a limit: on a loaded
+#: machine discovery took longer than a fixed 7 s window once, and the test failed.
 DRIVE_S, OUTSIDER_S = 10, 7
+NETWORK_DRIVE_S, NETWORK_OUTSIDER_S, AFTER_MATCH = 30, 27, 50
 
 
 def _case(netns: dict, run_dir: Path, run_args: list[str],
-          outsiders: dict[str, dict]) -> dict[str, dict]:
+          outsiders: dict[str, dict], drive_s: float = DRIVE_S,
+          outsider_args: tuple[str, ...] = ("--seconds", str(OUTSIDER_S))) -> dict[str, dict]:
     """One drive in the graph's namespace with the outsiders ``{name: extra env}`` beside
     it, at once, in theirs. Returns per outsider what it saw and what the plant did."""
     env = dict(os.environ)
@@ -106,7 +111,7 @@ def _case(netns: dict, run_dir: Path, run_args: list[str],
     launcher = subprocess.Popen(
         ["ip", "netns", "exec", netns["graph"], "nice", "-n", "-10", sys.executable, "-m",
          "seatstack.cli", "run", "--quiet", "--no-offline", "--bag", str(run_dir),
-         "--duration", str(DRIVE_S), *run_args],
+         "--duration", str(drive_s), *run_args],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
         start_new_session=True)
     outs: dict[str, Path] = {}
@@ -124,7 +129,7 @@ def _case(netns: dict, run_dir: Path, run_args: list[str],
             oenv.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
             procs.append(subprocess.Popen(
                 ["ip", "netns", "exec", netns["outsider"], sys.executable, INJECT,
-                 "outsider", "--out", str(outs[name]), "--seconds", str(OUTSIDER_S)],
+                 "outsider", "--out", str(outs[name]), *outsider_args],
                 env=oenv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
         for p in procs:
             _out, err = p.communicate(timeout=120)
@@ -156,7 +161,9 @@ def cases(netns, tmp_path_factory):
     # given): neither may see or command it; then a --network drive
     return {**_case(netns, tmp / "default", [], {"default": {}, "default_peers": peers}),
             **_case(netns, tmp / "network", ["--network", "--domain-id", domain],
-                    {"network": {}})}
+                    {"network": {}}, NETWORK_DRIVE_S,
+                    ("--seconds", str(NETWORK_OUTSIDER_S), "--until-matched",
+                     str(AFTER_MATCH)))}
 
 
 @pytest.mark.parametrize("name", ["default", "default_peers"])
