@@ -924,6 +924,7 @@ def launcher_run(tmp_path_factory):
         out["children"] = _children(run_dir)
         out["beyond"] = int(s["values"]["beyond"]) if s else 0
         out["t_sigint"] = time.monotonic()
+        out["launcher_signals"] = _signal_state(launcher.pid)   # for a failure's message
         launcher.send_signal(signal.SIGINT)
         gone = {}
         while time.monotonic() - out["t_sigint"] < 30:
@@ -936,7 +937,14 @@ def launcher_run(tmp_path_factory):
             time.sleep(0.01)
         out["launcher_gone_s"] = time.monotonic() - out["t_sigint"]
         out["gone"] = gone
-        out["stdout"], out["stderr"] = launcher.communicate(timeout=30)
+        try:
+            out["stdout"], out["stderr"] = launcher.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            raise AssertionError(
+                "the launcher did not exit within 60 s of its SIGINT; its signal state "
+                f"before the SIGINT: {out['launcher_signals']}; now: "
+                f"{_signal_state(launcher.pid)}; where it is: {_stack_of(launcher.pid)}; "
+                f"nodes gone: {len(gone)} of {len(out['children']) - 1}") from None
         out["rc"] = launcher.returncode
         out["left"] = _children(run_dir)
     finally:
@@ -949,6 +957,30 @@ def launcher_run(tmp_path_factory):
         for pid, _ in _children(run_dir):
             os.kill(pid, signal.SIGKILL)
     return out
+
+
+def _signal_state(pid: int) -> dict[str, str]:
+    """The kernel's SigBlk / SigIgn / SigCgt masks and state of ``pid`` (a hung process's
+    clue: a SIGINT that is blocked or ignored never reaches Python's handler)."""
+    try:
+        text = Path(f"/proc/{pid}/status").read_text()
+    except OSError as exc:
+        return {"error": str(exc)}
+    return {k: v.strip() for k, v in (ln.split(":", 1) for ln in text.splitlines() if ":" in ln)
+            if k in ("State", "SigBlk", "SigIgn", "SigCgt")}
+
+
+def _stack_of(pid: int) -> str:
+    """``py-spy dump`` of ``pid`` if py-spy is installed, else the kernel's wait channel."""
+    spy = Path(sys.executable).with_name("py-spy")
+    if spy.exists():
+        r = subprocess.run([str(spy), "dump", "-p", str(pid)], capture_output=True, text=True,
+                           timeout=30)
+        return r.stdout[-3000:] or r.stderr[-500:]
+    try:
+        return "wchan " + Path(f"/proc/{pid}/wchan").read_text()
+    except OSError as exc:
+        return str(exc)
 
 
 def _children(marker: Path) -> list[tuple[int, str]]:

@@ -389,6 +389,7 @@ def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None
     nodes: list[Node] = []
     signal.signal(signal.SIGTERM, lambda *_: _request_stop())
     signal.signal(signal.SIGINT, lambda *_: _request_stop())
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
     code = 0
     try:
         try:

@@ -24,6 +24,7 @@ COMMANDS = (
     ("analyze", "analyze", "replay analysis of one or more bags into a report"),
     ("bench", "bench", "benchmark the 1 kHz loop against a naive rclpy baseline"),
     ("soak", "soak", "long run with periodic injected faults"),
+    ("param", "param", "get, set or list a parameter of a running node"),
 )
 
 

@@ -228,8 +228,12 @@ def run(args) -> int:
                      namespace=args.namespace, plant=args.plant, estimator=args.estimator,
                      rt=args.rt, lockstep=args.lockstep)
     # SIGTERM (systemd, docker stop, kill) stops the graph like Ctrl-C instead of killing
-    # only the launcher and leaving its nodes running
+    # only the launcher and leaving its nodes running. SIGINT is Ctrl-C even when the parent
+    # started us with it ignored or blocked (a shell's background job, a supervisor): the
+    # launcher must always be able to take its graph down.
     signal.signal(signal.SIGTERM, lambda *_: _interrupt())
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
     params = build_params(opt)              # validate everything before creating anything
     estimator = opt.estimator_in(params)
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
