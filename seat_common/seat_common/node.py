@@ -372,8 +372,13 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     return run_nodes([factory], args)
 
 
-def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None) -> int:
+def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None,
+              exit_process: bool = True) -> int:
     """Like :func:`run_node` for several nodes on one SingleThreadedExecutor (--compose).
+
+    With ``exit_process`` (the default: a node's ``main``) the process ends here with the
+    exit code once everything has shut down (see :func:`_leave`); otherwise the code is
+    returned.
 
     Spinning stops when any node sets ``finished`` (e.g. the simulator at the end of the
     drive); every node's ``on_shutdown`` then runs, in reverse order of creation.
@@ -435,7 +440,31 @@ def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None
             n.destroy_node()
         if rclpy.ok():
             rclpy.try_shutdown()
+    if exit_process:
+        _leave(code)
     return code
+
+
+def _leave(code: int) -> None:
+    """End the process now that every node has shut down (bags closed, last messages
+    acknowledged, rclpy shut down): flush the streams and ``os._exit(code)``.
+
+    The interpreter's own finalisation is skipped on purpose. Once (1 of 5 suite runs), a
+    recorder that had closed its bag cleanly never finished exiting: the 30 s hard-exit
+    timer could not run, so the hang was in finalisation, past the point where Python
+    threads run (C++ destructors of the middleware). SIGALRM then ended it with -14
+    instead of 0. Nothing of ours is left to do at that point.
+    """
+    try:
+        signal.set_wakeup_fd(-1)
+    except ValueError:
+        pass
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except Exception:
+            pass
+    os._exit(code)
 
 
 #: Longest sleep of the spin loop [s] when nothing wakes it (a backstop only).
