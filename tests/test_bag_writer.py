@@ -457,7 +457,11 @@ def _snapshot_killed(bag: BagWriter, dest: Path) -> Path:
 def test_killed_writer_loses_at_most_the_open_chunk_and_recovers(tmp_path):
     chunk_s, n = 0.2, 1000  # 1 kHz on 2 topics for 1 s
     bag = write_bag(tmp_path / "run", n=n, chunk_duration_s=chunk_s)
+    durable = bag.durable_counts()
     killed = _snapshot_killed(bag, tmp_path / "killed")
+    assert 0 < min(durable) and max(durable) < n   # some chunks out, the open one not
+    bag.flush()
+    assert bag.durable_counts() == [n, n]
     bag.close()
     for probe in (bag_info, BagReader):
         with pytest.raises(BagError, match="seatstack bag recover"):
@@ -467,6 +471,8 @@ def test_killed_writer_loses_at_most_the_open_chunk_and_recovers(tmp_path):
     per_chunk = int(chunk_s * 1000)
     for topic in ("/seat/imu", "/seat/vec"):
         assert n - per_chunk <= report.topic_counts[topic] <= n
+    # what the writer called durable is what survived the kill, exactly
+    assert dict(zip(("/seat/imu", "/seat/vec"), durable)) == report.topic_counts
     assert report.files[0].rebuilt and report.files[0].original.name == "run_0.mcap.corrupt"
     assert (killed / "run_0.mcap.corrupt").stat().st_size > 0  # original kept
     assert report.bytes_dropped >= 0 and "recovered" in report.format()

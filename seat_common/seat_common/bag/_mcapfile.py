@@ -112,6 +112,8 @@ class McapFile:
         self.chunk_wall_ns: int | None = None
         self.message_count = 0
         self.counts: dict[int, int] = {}
+        #: ``counts`` as of the last chunk written and synced: what a SIGKILL cannot take.
+        self.synced_counts: dict[int, int] = {}
         self.start_ns: int | None = None
         self.end_ns: int | None = None
         self.closed = False
@@ -133,6 +135,7 @@ class McapFile:
             metadata=dict(spec.metadata))
         self._channel_ids[spec.topic] = channel_id
         self.counts[channel_id] = 0
+        self.synced_counts[channel_id] = 0
         return channel_id
 
     # -- data -------------------------------------------------------------------------
@@ -187,6 +190,7 @@ class McapFile:
         self._chunk_first_ns = self._chunk_last_ns = None
         self.chunk_wall_ns = None
         self._sync()
+        self.synced_counts = dict(self.counts)
         return True
 
     def _sync(self, force: bool = False) -> None:

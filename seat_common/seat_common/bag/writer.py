@@ -425,6 +425,18 @@ class BagWriter:
         """Messages written per topic."""
         return {t.meta.name: t.meta.message_count for t in self._topics}
 
+    def durable_counts(self) -> list[int]:
+        """Messages per topic (in ``add_topic`` order) that are in closed files or in chunks
+        already written and synced: what a SIGKILL or power cut cannot lose (with ``fsync``;
+        without it, what the OS has)."""
+        counts = [t.meta.message_count for t in self._topics]
+        file = self._file
+        if file is not None:
+            for i in range(len(counts)):
+                ch = i + 1
+                counts[i] -= file.counts.get(ch, 0) - file.synced_counts.get(ch, 0)
+        return counts
+
     @property
     def bytes_written(self) -> int:
         """Bytes of all storage files, the open chunk's payload included."""

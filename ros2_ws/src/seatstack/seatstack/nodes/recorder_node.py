@@ -140,6 +140,8 @@ class _AddTopic:
 @dataclass
 class _Stats:
     written: list[int] = field(default_factory=list)
+    #: per topic, messages already synced to disk (see BagWriter.durable_counts)
+    on_disk: list[int] = field(default_factory=list)
     gaps: list[int] = field(default_factory=list)
     payload_bytes: int = 0
     write_errors: int = 0
@@ -179,7 +181,8 @@ class _BagThread(threading.Thread):
                     while self._take_all():    # it (a batch is _DRAIN_LIMIT per topic)
                         pass
                     break
-                bag.flush_due()
+                if bag.flush_due():
+                    self.stats.on_disk = bag.durable_counts()
                 self.stop_when_empty.wait(max(0.0, _TAKE_PERIOD_S - (time.monotonic() - t0)))
         except (OSError, BagError) as exc:
             self.stats.write_errors += 1
@@ -226,6 +229,8 @@ class _BagThread(threading.Thread):
             stats.written[index] += n
             stats.payload_bytes += sum(map(len, datas))
             self._count_gaps(index, seqs)
+        if total:
+            stats.on_disk = bag.durable_counts()
         self.received += total
         return total
 
@@ -375,6 +380,7 @@ class RecorderNode(Node):
     def _publish_diagnostics(self) -> None:
         stats = self._stats
         written = list(stats.written)
+        on_disk = list(stats.on_disk)
         gaps = list(stats.gaps)
         drops = sum(gaps) + stats.write_errors
         if stats.error:
@@ -389,6 +395,7 @@ class RecorderNode(Node):
             "files": len(self.bag.files)}
         for index, name in enumerate(self._names[:len(written)]):
             values[f"{name} messages"] = written[index]
+            values[f"{name} on disk"] = on_disk[index] if index < len(on_disk) else 0
             values[f"{name} drops"] = gaps[index]
         self.diag.publish(level, message, values, name=f"recorder: {self.bag.bag_dir}")
 
