@@ -699,7 +699,10 @@ def test_simulator_sigkill_controller_outputs_zero_and_resumes(graph_run):
     g, ph, bag = graph_run
     ph.require("sim_kill")
     st = ph.data["stale_status"]
-    assert st["message"].startswith("stale state: no seat/state for")
+    # the watchdog's own ERROR ("... for N ms") or, if the plant stalled just before the
+    # kill and the watchdog fired then, the periodic status that still reports it
+    assert st["message"].startswith("stale state: no seat/state"), st["message"]
+    assert int(st["values"]["stale_events"]) >= 1, st["values"]
     assert all(ph.data["alive_after_sim_kill"].values()), ph.data["alive_after_sim_kill"]
     segs = bag.segments()
     assert len(segs) == 2, "expected two plant runs (before and after the restart)"
@@ -707,15 +710,21 @@ def test_simulator_sigkill_controller_outputs_zero_and_resumes(graph_run):
     t0 = int(first.min())
     on_first = (bag.cmd_stamp >= t0) & (bag.cmd_stamp <= first.max() + 1000 * DT) \
         & ((bag.cmd_stamp - t0) % DT == 0)
+    first_new_pub = int(bag.pub_ns[segs[1]].min())
     # the controller's watchdog: one fail-passive notice (vector.x = 1, u = 0, never applied
-    # by a plant) after the plant died ...
-    notices = np.flatnonzero(on_first & bag.cmd_notice & (bag.cmd_pub > ph.t["sim_kill"]))
-    assert notices.size >= 1, "no fail-passive notice after the plant died"
-    i = int(notices[np.argmax(bag.cmd_pub[notices])])
+    # by a plant) after its last answer to the first plant. (Not "after the kill": a plant
+    # descheduled for > 10 ms just before the kill already earned that notice, and the
+    # controller then has no new state to answer, so it sends no second one.)
+    answers = on_first & ~bag.cmd_notice & (bag.cmd_pub < first_new_pub)
+    assert answers.any(), "the controller answered no state of the first plant"
+    last_answer_pub = int(bag.cmd_pub[answers].max())
+    notices = np.flatnonzero(on_first & bag.cmd_notice & (bag.cmd_pub > last_answer_pub)
+                             & (bag.cmd_pub < first_new_pub))
+    assert notices.size == 1, ("expected one fail-passive notice after the last answer "
+                               f"to the dead plant, got {notices.size}")
+    i = int(notices[0])
     assert bag.cmd_u[i] == 0.0
     # ... stamped with the last state it answered ...
-    answers = on_first & ~bag.cmd_notice & (bag.cmd_pub < bag.cmd_pub[i])
-    assert answers.any(), "the controller answered no state of the first plant"
     assert bag.cmd_stamp[i] == bag.cmd_stamp[answers].max()
     # ... and never before the state timeout: it is sent 10 ms (state_timeout_s) after that
     # answer at the earliest, and the answer after the state was published
@@ -724,7 +733,6 @@ def test_simulator_sigkill_controller_outputs_zero_and_resumes(graph_run):
     if row is not None:
         assert bag.cmd_pub[i] - rec0.state_pub[row] >= 10 * DT
     # nothing else until the new plant's first state
-    first_new_pub = int(bag.pub_ns[segs[1]].min())
     between = (bag.cmd_pub > bag.cmd_pub[i]) & (bag.cmd_pub < first_new_pub)
     assert not between.any(), bag.cmd_stamp[between][:5]
     detect_ms = (bag.cmd_pub[i] - int(bag.pub_ns[segs[0]][np.argmax(first)])) / 1e6
