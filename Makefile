@@ -9,9 +9,13 @@ SETUPS := seat_common/setup.py seat_hardware/setup.py road_profile/setup.py seat
 
 .PHONY: run test check study bench venv clean
 
+# pip compiles the installed files one by one; compileall does it on every core (here
+# 119 s -> 72 s + 17 s). They must be compiled at install: with PYTHONDONTWRITEBYTECODE set
+# (as on this machine) nothing is ever cached later, and every import compiles from source.
 $(STAMP): requirements.txt $(SETUPS)
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-compile -r requirements.txt
+	$(PY) -m compileall -q -j 0 $(VENV)/lib > /dev/null || true  # (a few test files of wheels do not compile)
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation $(foreach p,$(PKGS),-e $(p))
 	@touch $(STAMP)
 	@echo "seatstack: environment ready in $(VENV)"
