@@ -6,7 +6,6 @@
   <description>3-DOF quarter-bus + actuated seat plant (Sekulic), exact ZOH discretisation, and the 1 kHz hardware-stand-in simulator node.</description>
   <maintainer email="seatstack@example.org">seatstack maintainers</maintainer>
   <license>Apache-2.0</license>
-  <exec_depend>rclpy</exec_depend>
   <exec_depend>seat_common</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

@@ -840,7 +840,7 @@ class Record:
         i = self._row.get(int(k))
         return None if i is None else self.x[i]
 
-    def steps_of(self, t_from_ns: int, t_to_ns: int) -> np.ndarray:
+    def steps_of(self, t_from_ns: int, t_to_ns: int):
         """Mask of the steps the plant decided in [t_from_ns, t_to_ns) of the system clock:
         the record of a step is published (``pub``) the moment the plant chose its command.
         (Not the stamps: they are the steps' deadlines, and a plant that overruns decides

@@ -23,7 +23,7 @@ def node_factory():
         return n
     yield make
     for n in made:
-        n.on_shutdown()
+        n.on_exit()
         n.destroy_node()
     rclpy.try_shutdown()
 
@@ -69,7 +69,7 @@ def test_a_malformed_state_does_not_reach_the_filter(node_factory):
         return node._read(serialize_message(msg))
 
     bad = JointState()
-    bad.header.frame_id = node.cmd.header.frame_id
+    bad.header.frame_id = node.frame_id
     bad.position = [0.0]                  # one joint: _kalman_measure would index [1]
     assert not node._usable(received(bad))
     with pytest.raises(IndexError):      # what the loop thread met before the check
@@ -79,7 +79,7 @@ def test_a_malformed_state_does_not_reach_the_filter(node_factory):
     other.position, other.velocity, other.effort = [0.0] * 3, [0.0] * 3, [0.0] * 3
     assert not node._usable(received(other))
     ok = JointState()
-    ok.header.frame_id = node.cmd.header.frame_id
+    ok.header.frame_id = node.frame_id
     ok.position, ok.velocity, ok.effort = [0.0] * 3, [0.0] * 3, [0.0] * 3
     assert node._usable(received(ok))
     assert node._read(serialize_message(ok)[:20]) is None    # truncated: not a state

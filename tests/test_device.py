@@ -10,7 +10,7 @@ import pytest
 from scipy.signal import lsim
 
 from seat_common.interfaces import (APPLIED_CONFLICT, APPLIED_FRESH, APPLIED_HELD,
-                                    APPLIED_PASSIVE, APPLIED_REFUSED)
+                                    APPLIED_INACTIVE, APPLIED_PASSIVE, APPLIED_REFUSED)
 from seat_sim.device import CommandRules, SeatDevice, sample_of_stamp
 from seat_sim.model import FA, Z1, Z1D, Z2, Z3, continuous_model
 from seat_sim.params import GRAVITY_M_S2, TABLE1
@@ -84,6 +84,18 @@ def test_limits_conflict_and_a_commanded_passive():
     assert r.select(1) == (0.0, APPLIED_PASSIVE, 0)
     assert not r.fail_passive             # asked for, not a timeout
     assert r.counters["passive_steps"] == 2 and r.counters["conflict_steps"] == 1
+
+
+def test_inactive_applies_zero_and_a_fresh_command_applies_again_after():
+    r = CommandRules(timeout_steps=10)
+    assert r.offer(0, 0.6, k=0)
+    assert r.select(0, inactive=True) == (0.0, APPLIED_INACTIVE, 0)   # arrived, not applied
+    assert r.offer(1, 0.3, k=1)
+    assert r.select(1, inactive=True) == (0.0, APPLIED_INACTIVE, 0)
+    assert r.counters["inactive_steps"] == 2
+    assert r.counters["missed_steps"] == 0 and not r.fail_passive   # no fault counted
+    assert r.offer(2, -0.2, k=2)
+    assert r.select(2) == (-0.2, APPLIED_FRESH, 0)                    # active again
 
 
 def test_restart_forgets_the_held_command():

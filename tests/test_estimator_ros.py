@@ -235,7 +235,7 @@ def test_the_nodes_filter_is_the_estimator_object_and_a_redesign_reaches_it():
                     node.kf_matcher.put(0, t, a_seat)
                     node.kf_matcher.put(2, t, a_floor)
                 msg = JointState()
-                msg.header.frame_id = node.cmd.header.frame_id
+                msg.header.frame_id = node.frame_id
                 msg.header.stamp.nanosec = t
                 msg.position = [stroke + 0.1, 0.1, 0.05]
                 msg.velocity, msg.effort = [0.0] * 3, [0.0]
@@ -273,7 +273,7 @@ def test_the_nodes_filter_is_the_estimator_object_and_a_redesign_reaches_it():
             assert u == ref.step(y)
             assert node.counters["imu_unmatched"] == before + 2
         finally:
-            node.on_shutdown()
+            node.on_exit()
             node.destroy_node()
     finally:
         rclpy.try_shutdown()

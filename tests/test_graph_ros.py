@@ -5,7 +5,6 @@ recorded to MCAP by the recorder node, and checked from the bag.
 """
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys

@@ -127,7 +127,7 @@ def _check_bags(run_dir: Path) -> dict[str, int]:
               f"{sum(c_counts.values())} messages")
     # Not asserted yet: the parent-death SIGTERM can come more than once (launch/processes.py
     # die_with_parent), and run_nodes raises KeyboardInterrupt on each, so a repeat can cut a
-    # node's on_shutdown short. Assert this once run_nodes ignores repeated signals.
+    # node's on_exit short. Assert this once run_nodes ignores repeated signals.
     for log in sorted((run_dir / "logs").glob("*.log")):
         if "Traceback" in log.read_text(errors="replace"):
             print(f"note: traceback in {log.name} (its shutdown was interrupted)")

@@ -111,3 +111,24 @@ def test_printed_k_is_bryson_with_alpha_unsquared():
     # docs/fidelity.md: eq. (22) is reproduced when eq. (18) uses alpha_i, not alpha_i^2
     K = design_lqr(alpha_squared=False).K
     np.testing.assert_allclose(K, PAPER_K, rtol=2e-3, atol=5e-5)
+
+
+def test_an_explicit_gain_that_destabilises_the_seat_is_refused():
+    """The pole check against a time simulation of the discrete loop (no saturation): with
+    the paper's K a small initial stroke decays; with -5 K it grows without bound."""
+    from seat_sim import discretize
+
+    m = discretize(TABLE1, 1e-3)
+
+    def peak_after(K, seconds=2.0):
+        x = np.zeros(7)
+        x[0] = 1e-3                               # 1 mm seat offset
+        for _ in range(int(seconds / 1e-3)):
+            x = m.Ad @ x + (m.Bd * float(-K @ x)).ravel()
+        return float(np.max(np.abs(x[:6])))
+
+    assert peak_after(PAPER_K) < 1e-3             # decays
+    assert peak_after(-5 * PAPER_K) > 1.0         # 1 mm became more than 1 m: unstable
+    make_controller("lqr", K=PAPER_K)             # accepted
+    with pytest.raises(DesignError, match=r"does not stabilise the seat.*real part \+"):
+        make_controller("lqr", K=-5 * PAPER_K)

@@ -7,7 +7,7 @@ from scipy.integrate import solve_ivp
 from scipy.signal import cont2discrete
 
 from seat_sim import BusSeatParams, ParameterError, TABLE1, continuous_model, discretize
-from seat_sim.model import FA, Z1, Z1D, Z2, Z3, Z3D, damped_natural_frequencies_hz
+from seat_sim.model import FA, Z1, Z1D, Z3, Z3D, damped_natural_frequencies_hz
 from seat_sim.tyre import dynamic_tyre_force_n, lost_contact, total_tyre_force_n
 
 

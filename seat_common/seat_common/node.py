@@ -372,16 +372,14 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     return run_nodes([factory], args)
 
 
-def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None,
-              exit_process: bool = True) -> int:
+def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None) -> int:
     """Like :func:`run_node` for several nodes on one SingleThreadedExecutor (--compose).
 
-    With ``exit_process`` (the default: a node's ``main``) the process ends here with the
-    exit code once everything has shut down (see :func:`_leave`); otherwise the code is
-    returned.
+    The process ends here with the exit code once everything has shut down (see
+    :func:`_leave`): a node's ``main`` never returns.
 
     Spinning stops when any node sets ``finished`` (e.g. the simulator at the end of the
-    drive); every node's ``on_shutdown`` then runs, in reverse order of creation.
+    drive); every node's ``on_exit`` then runs, in reverse order of creation.
     """
     # The GIL hand-over interval defaults to 5 ms: far too long for a 1 kHz loop thread
     # sharing the interpreter with the executor thread. 100 us bounds that wait.
@@ -431,18 +429,17 @@ def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None
         pass
     finally:
         for n in reversed(nodes):
-            if hasattr(n, "on_shutdown"):
+            if hasattr(n, "on_exit"):
                 try:
-                    n.on_shutdown()
+                    n.on_exit()
                 except Exception as exc:  # keep shutting down; say what failed
                     print(f"WARNING: shutdown of {n.get_name()}: {exc}", file=sys.stderr)
             code = code or int(getattr(n, "exit_code", 0) or 0)
             n.destroy_node()
         if rclpy.ok():
             rclpy.try_shutdown()
-    if exit_process:
-        _leave(code)
-    return code
+    _leave(code)
+    return code               # not reached: _leave ends the process
 
 
 def _leave(code: int) -> None:
@@ -536,7 +533,7 @@ def _request_stop():
     # conversion of a message it is taking, which then fails with pybind11's RuntimeError
     # "Unable to convert call argument" instead (seen: the plant exited 1 on a SIGINT).
     # Later signals (a second Ctrl-C, the parent-death SIGTERM, which the kernel may repeat as
-    # the launcher's threads die) must not cut on_shutdown short: the bags' close, the
+    # the launcher's threads die) must not cut on_exit short: the bags' close, the
     # driver's passive command, the flushes.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)

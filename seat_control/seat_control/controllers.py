@@ -101,6 +101,22 @@ class StateFeedback:
                                       self.stroke_limit_m, self.stroke_taper))
 
 
+def closed_loop_poles(K: np.ndarray, params: BusSeatParams = TABLE1) -> np.ndarray:
+    """Poles [1/s] of the unsaturated loop u = -K x on the continuous model (eqs. 5-10)."""
+    from seat_sim.model import continuous_model
+    m = continuous_model(params)
+    return np.linalg.eigvals(m.A - m.B @ np.asarray(K, dtype=float).reshape(1, -1))
+
+
+def check_stabilising(K: np.ndarray, params: BusSeatParams = TABLE1) -> None:
+    """Raise :class:`DesignError` if ``u = -K x`` leaves a closed-loop pole with a real part
+    >= 0 (an explicit gain that would drive the seat into its end stops)."""
+    worst = float(np.max(closed_loop_poles(K, params).real))
+    if not worst < 0.0:
+        raise DesignError(f"gain K does not stabilise the seat: a closed-loop pole has real "
+                          f"part {worst:+.3g} 1/s (must be < 0)")
+
+
 def make_controller(
     name: str = DEFAULT_CONTROLLER,
     params: BusSeatParams = TABLE1,
@@ -115,6 +131,7 @@ def make_controller(
             raise DesignError(f"gain K must have 7 values (one per state), got {Kv.size}")
         if not np.all(np.isfinite(Kv)):
             raise DesignError(f"gain K must be finite, got {Kv.tolist()}")
+        check_stabilising(Kv, params)
         return StateFeedback("lqr-custom" if name == DEFAULT_CONTROLLER else name, Kv.copy())
     if name == "passive":
         return StateFeedback(name, np.zeros(7))

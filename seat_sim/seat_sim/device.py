@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from seat_common.interfaces import (APPLIED_CONFLICT, APPLIED_FRESH, APPLIED_HELD,
-                                    APPLIED_PASSIVE, APPLIED_REFUSED)
+                                    APPLIED_INACTIVE, APPLIED_PASSIVE, APPLIED_REFUSED)
 
 from .discrete import discretize
 from .kernels import plant_step, seat_acceleration
@@ -63,7 +63,7 @@ class CommandRules:
         self.window = int(window)
         self.counters = dict(cmd_foreign=0, cmd_late=0, cmd_nan=0, cmd_clamped=0,
                              missed_steps=0, passive_steps=0, fail_passive_steps=0,
-                             fail_passive_events=0, conflict_steps=0)
+                             fail_passive_events=0, conflict_steps=0, inactive_steps=0)
         self.restart(0)
 
     def restart(self, first: int) -> None:
@@ -108,13 +108,19 @@ class CommandRules:
         none was accepted)."""
         return k - self.j
 
-    def select(self, k: int, conflict: bool = False) -> tuple[float, int, int]:
+    def select(self, k: int, conflict: bool = False,
+               inactive: bool = False) -> tuple[float, int, int]:
         """The command applied over step k -> k+1: ``(u [-], reason code, age [steps])``,
         age -1 if no command was accepted yet. ``conflict`` (two commanders) forces u = 0.
+        ``inactive`` (the device's command path is off: a lifecycle deactivate) applies
+        u = 0 whatever has arrived, and leaves the rest of the rules' state as it is.
         Sets :attr:`fail_passive` and :attr:`timed_out`; a new fail-passive event is counted
         once, until a fresh command ends it."""
         c = self.counters
         j = self.j
+        if inactive:
+            c["inactive_steps"] += 1
+            return 0.0, APPLIED_INACTIVE, (k - j if j >= self.first else -1)
         refused = self.refused != self._refused_seen
         self._refused_seen = self.refused
         self.timed_out = False
@@ -231,10 +237,11 @@ class SeatDevice:
         self.x = equilibrium_state(zeta0_m)
         return self.x
 
-    def step(self, k: int, zeta_m: float, conflict: bool = False) -> tuple[float, int, int]:
+    def step(self, k: int, zeta_m: float, conflict: bool = False,
+             inactive: bool = False) -> tuple[float, int, int]:
         """Step k -> k+1 over road elevation ``zeta_m`` [m] with the command the rules
         select; returns what :meth:`CommandRules.select` returns."""
-        u, why, age = self.rules.select(k, conflict)
+        u, why, age = self.rules.select(k, conflict, inactive)
         self.integrate(u, zeta_m)
         return u, why, age
 

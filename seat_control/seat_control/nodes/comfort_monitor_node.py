@@ -368,7 +368,7 @@ class ComfortMonitorNode(Node):
         arr = self.diag.publish(level, text, values, name="seatstack: comfort")
         self._log("diagnostics", arr, time.time_ns())
 
-    def on_shutdown(self) -> None:
+    def on_exit(self) -> None:
         try:
             self._drain_imu()
             if self.counters["samples"] and self.context.ok():

@@ -16,12 +16,12 @@ import time
 
 import numpy as np
 from geometry_msgs.msg import Vector3Stamped
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from seat_control.controllers import (CONTROLLERS, DEFAULT_SKYHOOK_C, feedback_command,
                                       make_controller)
 from seat_control.lqr import PAPER_WEIGHTS, BrysonWeights
+from seat_common.lifecycle import LIFECYCLE_PARAMS, ManagedNode
 from seat_common.loop import freeze_gc
 from seat_common.cdr import CdrError, JointStateReader, JointStateView
 from seat_common.messages import vector_template
@@ -78,7 +78,7 @@ CONTROLLER_PARAMS = (
     ParamSpec("kalman_force_sensor", False,
               "also measure the actuator force F_a (effort[0] of seat/state: the simulator's "
               "F_a, a real seat's load cell or drive current)"),
-) + PLANT_PARAMS + RT_PARAMS
+) + PLANT_PARAMS + RT_PARAMS + LIFECYCLE_PARAMS
 
 
 def _accel_z(msg) -> float:
@@ -91,7 +91,12 @@ def _stroke_m(msg) -> float:
     return msg.position[0] if len(msg.position) >= 1 else math.nan
 
 
-class ControllerNode(Node):
+class ControllerNode(ManagedNode):
+    """The controller as a managed node: ``configure`` designs the gain from the current
+    parameters (refused, with the reason logged, if the design fails: an explicit ``K`` that
+    does not stabilise the seat, for instance); ``activate`` starts answering the states;
+    ``deactivate`` stops answering and sends the plant a fail-passive notice (u = 0)."""
+
     def __init__(self) -> None:
         super().__init__("lqr_controller")
         self.cfg = declare_params(self, CONTROLLER_PARAMS, dynamic=_DYNAMIC_KEYS)
@@ -121,16 +126,20 @@ class ControllerNode(Node):
         self.state_sub = PolledSubscription(self, JointState, TOPICS.state,
                                             qos_profile(self._sample_qos()), raw=True)
         self.state_reader = JointStateReader()
-        self.cmd = Vector3Stamped()
-        self.cmd.header.frame_id = self.cfg["frame_id"]
-        self.cmd_cdr = vector_template(self.cfg["frame_id"])   # the 1 kHz answer, as CDR
+        self.frame_id = self.cfg["frame_id"]
+        self.cmd_cdr = vector_template(self.frame_id)   # the 1 kHz answer, as CDR
+        # the last state answered (its stamp) and the command sent for it [-]: plain
+        # attributes, not a message object, on the 1 kHz path
+        self.last_sec = self.last_nanosec = 0
+        self.last_u = 0.0
         self.x = np.zeros(7)
         self.last_state_mono = 0.0
         self.stale = False
         self.counters = dict(states=0, commands=0, state_nonfinite=0, state_malformed=0,
                              state_frame=0, stale_events=0, saturated=0, redesigns=0,
                              redesign_failures=0, states_skipped=0, wakeups=0,
-                             imu_unmatched=0)
+                             imu_unmatched=0, states_inactive=0)
+        self.active = False             # lifecycle: answer states only while active
         self.last_stamp_ns = -1
         self.u_max_abs = 0.0
         self._lock = threading.Lock()
@@ -157,9 +166,46 @@ class ControllerNode(Node):
         return base
 
     def on_spin_start(self) -> None:
-        self._thread.start()
+        self.autostart()
 
-    def on_shutdown(self) -> None:
+    # -------------------------------------------------------------- lifecycle
+    def configure_node(self) -> None:
+        """Design from the parameters as they are now (a change made while unconfigured
+        counts); the running gain changes only if the design succeeds."""
+        from rclpy.exceptions import ParameterUninitializedException
+        cfg = dict(self.cfg)
+        for name in _DYNAMIC_KEYS:
+            try:
+                v = self.get_parameter(name).value
+            except ParameterUninitializedException:   # declared without a value (K = [])
+                continue
+            cfg[name] = list(v) if type(v).__name__ in ("array", "list", "tuple") else v
+        law = self._design(cfg)                       # StartupError: configure refused
+        K = np.ascontiguousarray(law.K, dtype=float)
+        with self._lock:
+            if self.kf is not None:
+                self.kf.set_gain(K)
+            self.cfg, self.law, self.K = cfg, law, K
+        self.stroke_limit_m = cfg["stroke_limit_m"]
+        self.stroke_taper = cfg["stroke_taper"]
+        self.get_logger().info(f"configured {law.name}: K = "
+                               f"{np.array2string(self.K, precision=4)}")
+
+    def activate_node(self) -> None:
+        self.last_state_mono = 0.0      # no watchdog until the first state after activation
+        self.stale = False
+        self.active = True
+        if not self._thread.is_alive():
+            self._thread.start()
+
+    def deactivate_node(self) -> None:
+        self.active = False
+        if self.last_state_mono:        # tell the plant: u = 0 from now on
+            self.pub.publish(self.cmd_cdr.encode(self.last_sec, self.last_nanosec,
+                                                 CMD_NOTICE_PASSIVE, 0.0, 0.0))
+            self.last_u = 0.0
+
+    def on_exit(self) -> None:
         self._running = False
         self._design_wake.set()           # ends the redesign worker
         if self._thread.is_alive():
@@ -181,19 +227,24 @@ class ControllerNode(Node):
         while self._running and self.context.ok():
             c["wakeups"] += 1
             if not waiter.wait(timeout_s):
-                self._watchdog()
+                if self.active:
+                    self._watchdog()
                 continue
+            active = self.active
             latest, n = None, 0
             while True:
                 r = take()
                 if r is None:
                     break
-                if latest is not None and self.kf is not None:
+                if latest is not None and self.kf is not None and active:
                     s = self._read(latest)
                     if s is not None and self._usable(s):
                         self._kalman_skip(s)    # the filter sees every sample, in order
                 latest, n = r[0], n + 1
             if latest is None:
+                continue
+            if not active:
+                c["states_inactive"] += n      # taken so that no stale state waits
                 continue
             if n > 1:
                 c["states_skipped"] += n - 1   # only the newest state is worth answering
@@ -284,7 +335,7 @@ class ControllerNode(Node):
         the plant actually held."""
         if self._kalman_measure(msg):
             self.kf.update(self.kf_y)
-            self.kf.predict(self.cmd.vector.z)
+            self.kf.predict(self.last_u)
 
     def _kalman_command(self, msg: JointStateView) -> float:
         """u from the Kalman estimate of state ``msg``."""
@@ -382,7 +433,7 @@ class ControllerNode(Node):
     def _usable(self, msg: JointStateView) -> bool:
         """Three joints with position, velocity and effort, in this seat's frame."""
         return (len(msg.position) == 3 and len(msg.velocity) == 3 and len(msg.effort) >= 1
-                and msg.frame_id == self.cmd.header.frame_id)
+                and msg.frame_id == self.frame_id)
 
     def _on_state(self, msg: JointStateView) -> None:
         c = self.counters
@@ -391,13 +442,12 @@ class ControllerNode(Node):
         if len(p) != 3 or len(v) != 3 or len(e) < 1:
             c["state_malformed"] += 1
             return
-        if msg.frame_id != self.cmd.header.frame_id:
+        if msg.frame_id != self.frame_id:
             c["state_frame"] += 1        # not this seat's state: not answered
             return
         x = self.x
         x[0], x[1], x[2], x[3], x[4], x[5], x[6] = p[0], v[0], p[1], v[1], p[2], v[2], e[0]
-        cmd = self.cmd
-        cmd.header.stamp.sec, cmd.header.stamp.nanosec = msg.sec, msg.nanosec
+        self.last_sec, self.last_nanosec = msg.sec, msg.nanosec
         if self.kf is not None:
             u = self._kalman_command(msg)
         elif not (math.isfinite(x[0] + x[1] + x[2] + x[3] + x[4] + x[5] + x[6])):
@@ -405,7 +455,7 @@ class ControllerNode(Node):
             u = 0.0                      # fail-passive on a non-finite state
         else:
             u = feedback_command(self.K, x, self.stroke_limit_m, self.stroke_taper)
-        cmd.vector.z = u
+        self.last_u = u
         self.pub.publish(self.cmd_cdr.encode(msg.sec, msg.nanosec, 0.0, 0.0, u))
         c["commands"] += 1
         if u == 1.0 or u == -1.0:
@@ -430,10 +480,9 @@ class ControllerNode(Node):
             self.counters["stale_events"] += 1
             # a notice, not an answer (vector.x, interfaces.CMD_NOTICE_PASSIVE): u = 0 with the
             # stamp of the last state answered
-            self.cmd.vector.z = 0.0
-            self.cmd.vector.x = CMD_NOTICE_PASSIVE
-            self.pub.publish(self.cmd)
-            self.cmd.vector.x = 0.0
+            self.pub.publish(self.cmd_cdr.encode(self.last_sec, self.last_nanosec,
+                                                 CMD_NOTICE_PASSIVE, 0.0, 0.0))
+            self.last_u = 0.0            # what the plant applies once its timeout ends
             self.diag.publish(ERROR, f"stale state: no {TOPICS.state} for {age * 1e3:.0f} ms; "
                               "output u = 0", dict(self.counters))
 
@@ -441,7 +490,10 @@ class ControllerNode(Node):
         c = self.counters
         values = dict(c, controller=self.law.name, u_max_abs=self.u_max_abs,
                       K=" ".join(f"{k:.6g}" for k in self.K))
-        if self.stale:
+        values["lifecycle"] = self.lifecycle_state
+        if not self.active:
+            level, msg = WARN, f"lifecycle {self.lifecycle_state}: not answering states"
+        elif self.stale:
             level, msg = ERROR, f"stale state: no {TOPICS.state}; output u = 0"
         elif self.last_state_mono == 0.0:
             level, msg = WARN, f"waiting for {TOPICS.state}"

@@ -700,7 +700,7 @@ class DriverNode(Node):
         except Exception:
             pass
 
-    def on_shutdown(self) -> None:
+    def on_exit(self) -> None:
         self._running = False
         for t in (self._rx, self._tx):
             if t.is_alive() and threading.current_thread() is not t:

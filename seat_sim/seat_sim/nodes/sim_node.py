@@ -20,7 +20,6 @@ import time
 
 import numpy as np
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
-from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
@@ -29,6 +28,7 @@ from seat_common.deadline import wait_for_deadline
 from seat_common.interfaces import (CLOCK_QOS, CMD_NOTICE_PASSIVE, COMMAND_TIMEOUT_S,
                                     CONTROL_SUB, FRAME_BODY, FRAME_SEAT, LOCKSTEP_SUB,
                                     RECORDED_PUB, ROAD_QOS, TOPICS)
+from seat_common.lifecycle import LIFECYCLE_PARAMS, ManagedNode
 from seat_common.loop import LatencyRing, freeze_gc
 from seat_common.messages import imu_template, state_template, tyre_template, vector_template
 from seat_common.node import (ERROR, LOCKSTEP_FLUSH_S, LOCKSTEP_FLUSH_STEPS, OK, WARN,
@@ -76,14 +76,22 @@ SIM_PARAMS = PLANT_PARAMS + (
               "start stepping only once /seat/state and /seat/imu each have this many "
               "subscribers (the launcher sets 2: controller or monitor, plus the recorder)",
               "", lo=0, hi=100),
-) + RT_PARAMS
+) + RT_PARAMS + LIFECYCLE_PARAMS
 
 _ROAD_RING = 1 << 17  # samples of road kept (131 s at 1 kHz)
 _SAMPLE_HISTORY = 2000  # samples each 1 kHz publisher keeps for reliable readers (2 s)
+#: Share [-] of the time an overrun's catch-up makes up (its missed periods) that publishing
+#: their samples may take; past it only their records go out (see SimNode._catch_up).
+CATCH_UP_BUDGET = 0.5
 _LAT_RING = WINDOW_SAMPLES   # publish times kept: a command may answer one of these
 
 
-class SimNode(Node):
+class SimNode(ManagedNode):
+    """The plant as a managed node: ``activate`` starts the drive (the first time, once the
+    graph is complete) and enables the command path; ``deactivate`` applies u = 0 from the
+    next step on (reason ``inactive`` in /seat/applied) while the physics steps on;
+    ``cleanup`` ends the drive, and a new configure + activate starts a new one from rest."""
+
     def __init__(self) -> None:
         super().__init__("seat_sim")
         cfg = declare_params(self, SIM_PARAMS)
@@ -140,7 +148,8 @@ class SimNode(Node):
         # the device's counters (steps, missed, fail-passive, refused commands, lost contact)
         # and the node's own
         self.counters = self.device.counters
-        self.counters.update(published=0, overruns=0, overrun_steps=0, road_late=0,
+        self.counters.update(published=0, overruns=0, overrun_steps=0, samples_skipped=0,
+                             road_late=0,
                              cmd_received=0, cmd_frame=0, road_malformed=0, cmd_conflicts=0,
                              lockstep_timeouts=0, lockstep_flush_timeouts=0, cmd_notices=0)
         # optional timing record, preallocated (no allocation in the loop)
@@ -156,6 +165,9 @@ class SimNode(Node):
         self.exit_code = 0
         self.finished = False
         self._running = True
+        self.actuator_on = False   # the command path (lifecycle: active)
+        self.inactive_from_step = -1   # the first step of the last deactivation
+        self._ending = False       # a cleanup is ending the drive: the node stays up
         self.create_timer(1.0, self._publish_diagnostics)
         self.cmd_conflict = ""   # non-empty: more than one publisher on the command topic
         self.create_timer(0.1, self._check_command_publishers)
@@ -232,7 +244,33 @@ class SimNode(Node):
 
     # ---------------------------------------------------------------- loop
     def on_spin_start(self) -> None:
-        self._thread.start()
+        self.autostart()
+
+    # ---------------------------------------------------------------- lifecycle
+    def activate_node(self) -> None:
+        self.actuator_on = True
+        if not self._thread.is_alive():
+            if self._thread.ident is not None:     # a drive ended by cleanup: a new one
+                self._thread = threading.Thread(target=self._loop, name="seat_sim_loop",
+                                                daemon=True)
+            self._running = True
+            self._thread.start()
+
+    def deactivate_node(self) -> None:
+        self.actuator_on = False                   # read by the loop at the next step
+        # sample _k is out, so step _k + 1 and every later one is decided with u = 0
+        self.inactive_from_step = self._k + 1
+        self.get_logger().info(f"command path off: u = 0 from step {self.inactive_from_step}")
+
+    def cleanup_node(self) -> None:
+        self._end_drive()
+
+    def _end_drive(self) -> None:
+        self._ending = True
+        self._running = False
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout=5.0)
+        self._ending = False
 
     def _wait_for_graph(self) -> bool:
         deadline = time.monotonic() + self.cfg["wait_for_graph_s"]
@@ -268,6 +306,7 @@ class SimNode(Node):
         if self.cfg["freeze_gc"]:
             freeze_gc()
         self.device.start(self.road[0])
+        self.rules.restart(0)         # a new drive: no command of an earlier one applies
         waiter = SubscriptionWaiter(self, [self.cmd_sub])
         if self.cfg["lockstep"]:
             self._run_lockstep(waiter)
@@ -297,10 +336,10 @@ class SimNode(Node):
             if self.rules.j != k and grace_s > 0.0:
                 waiter.wait(grace_s)       # the answer to state k is usually microseconds away
                 self._take_commands()
-            for _ in range(n_steps):
+            if n_steps == 1:
                 k = self._step(k, t0)
-                if self.max_steps and k >= self.max_steps:
-                    break
+            else:
+                k = self._catch_up(k, t0, n_steps, time.monotonic_ns())
             if self.max_steps and k >= self.max_steps:
                 self._log_complete(k)
                 break
@@ -360,9 +399,29 @@ class SimNode(Node):
         self.get_logger().info(f"drive complete: {k} steps; " + ", ".join(
             f"{n}={v}" for n, v in self.counters.items()))
 
-    def _step(self, k: int, t0_ns: int) -> int:
+    def _catch_up(self, k: int, t0_ns: int, n_steps: int, start_ns: int) -> int:
+        """After an overrun: integrate all ``n_steps`` steps from k (the physics stays exact)
+        and publish each step's record; publish the samples of the missed steps while the
+        catch-up has spent less than ``CATCH_UP_BUDGET`` of the ``n_steps - 1`` periods it
+        makes up (counted from ``start_ns``, when it starts). The newest sample always goes
+        out. Skipped
+        samples are counted in ``samples_skipped``.
+
+        So each catch-up at least halves the lag: without the budget, a step with its five
+        publishes could cost more than a period on a loaded machine, and the lag behind the
+        wall clock would grow with each catch-up. Returns the new k (at most ``max_steps``).
+        """
+        budget_ns = start_ns + int(CATCH_UP_BUDGET * (n_steps - 1) * self.dt_ns)
+        for i in range(n_steps):
+            if self.max_steps and k >= self.max_steps:
+                break
+            last = i == n_steps - 1 or (self.max_steps and k + 1 >= self.max_steps)
+            k = self._step(k, t0_ns, last or time.monotonic_ns() < budget_ns)
+        return k
+
+    def _step(self, k: int, t0_ns: int, sample: bool = True) -> int:
         """Step k -> k+1 with the command the device's rules select; publish the record and
-        state k+1. Returns k + 1."""
+        (if ``sample``) state k+1 with its sensors. Returns k + 1."""
         c = self.counters
         if k > self.road_hi:
             c["road_late"] += 1
@@ -370,15 +429,18 @@ class SimNode(Node):
         else:
             zeta = self.road[k % _ROAD_RING]
         events = c["fail_passive_events"]
-        u, why, age = self.device.step(k, zeta, conflict=bool(self.cmd_conflict))
+        u, why, age = self.device.step(k, zeta, conflict=bool(self.cmd_conflict),
+                                       inactive=not self.actuator_on)
         if c["fail_passive_events"] != events:
             self._report_fail_passive(age if age >= 0 else k)
         # the plant's own record of what it applied over step k -> k+1
         self._publish_applied(k, u, why, age)
         k += 1
-        # every sample is published, also those of an overrun (late, with their own stamps),
-        # so the sensor record stays complete and uniform
-        self._publish(k, self.road[min(k, max(self.road_hi, 0)) % _ROAD_RING])
+        if sample:   # late samples of an overrun keep their own stamps (see _catch_up)
+            self._publish(k, self.road[min(k, max(self.road_hi, 0)) % _ROAD_RING])
+        else:
+            self._k = k
+            c["samples_skipped"] += 1
         return k
 
     def _publish_clock(self, k: int) -> None:
@@ -423,9 +485,14 @@ class SimNode(Node):
         values = dict(c)
         values.update(self.latency.percentiles_ms())
         values["sim_time_s"] = max(self._k, 0) * self.dt_s
+        values["lifecycle"] = self.lifecycle_state
+        values["inactive_from_step"] = self.inactive_from_step
         if self.cmd_conflict:
             level, msg = ERROR, (f"several publishers on {TOPICS.command} ({self.cmd_conflict})"
                                  ": applying u = 0")
+        elif not self.actuator_on:
+            level, msg = WARN, (f"lifecycle {self.lifecycle_state}: command path off"
+                                + (", applying u = 0" if self._thread.is_alive() else ""))
         elif self.rules.fail_passive:
             level, msg = ERROR, (f"stale command: no fresh {TOPICS.command}; applying u = 0 "
                                  "(fail-passive)")
@@ -454,9 +521,12 @@ class SimNode(Node):
                                           f"10 s: {', '.join(late)}")
         except Exception:
             pass
+        if self._ending:
+            self.get_logger().info("drive ended by cleanup")
+            return
         mark_finished(self)    # run_node stops spinning and shuts down cleanly
 
-    def on_shutdown(self) -> None:
+    def on_exit(self) -> None:
         self._running = False
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout=1.0)

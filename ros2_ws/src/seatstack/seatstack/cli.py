@@ -25,6 +25,7 @@ COMMANDS = (
     ("bench", "bench", "benchmark the 1 kHz loop against a naive rclpy baseline"),
     ("soak", "soak", "long run with periodic injected faults"),
     ("param", "param", "get, set or list a parameter of a running node"),
+    ("lifecycle", "lifecycle", "get the state of a managed node, or trigger a transition"),
 )
 
 

@@ -144,10 +144,10 @@ def print_summary(s: dict) -> None:
         print(f"  physics re-simulated from the record: max relative error "
               f"{s['resim_rel_error']:.1e}" + ("" if cov >= 1.0 else
                                                f" over {100 * cov:.1f} % of the steps (the "
-                                               "recorder lost the rest)"))
+                                               "rest have no recorded state)"))
     sim = s.get("sim")
     if sim:
-        keys = ("steps", "missed_steps", "fail_passive_steps", "overruns", "latency_p50_ms",
-                "latency_p99_ms")
+        keys = ("steps", "missed_steps", "fail_passive_steps", "overruns", "samples_skipped",
+                "latency_p50_ms", "latency_p99_ms")
         print("  plant: " + ", ".join(f"{k} {sim[k]}" for k in keys if k in sim))
     print(f"  bag: {s['run_dir']}")

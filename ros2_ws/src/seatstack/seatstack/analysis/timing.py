@@ -35,7 +35,7 @@ __all__ = ["LoopTiming", "loop_timing", "percentiles", "PERCENTILES", "PLANT_KEY
 PERCENTILES = (50.0, 90.0, 99.0, 99.9)
 #: Plant counters copied from its last /diagnostics (when present).
 PLANT_KEYS = ("steps", "published", "missed_steps", "overruns", "overrun_steps",
-              "fail_passive_steps", "fail_passive_events", "cmd_received", "cmd_foreign",
+              "samples_skipped", "fail_passive_steps", "fail_passive_events", "cmd_received", "cmd_foreign",
               "cmd_late", "cmd_nan", "cmd_clamped", "road_late", "lost_contact_steps",
               "latency_p50_ms", "latency_p99_ms", "sim_time_s")
 _GAP_LIST = 20

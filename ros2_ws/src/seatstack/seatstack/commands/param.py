@@ -64,7 +64,16 @@ def run(args: argparse.Namespace) -> int:
                                  f"list {args.node})")
             print(f"{name} {args.name} = {value!r}")
             return 0
-        p = Parameter(args.name, value=_value(args.value)).to_parameter_msg()
+        value = _value(args.value)
+        if value == []:
+            # an empty YAML list has no element type: take the parameter's own (K = [])
+            resp = call(node, GetParameters, f"{name}/get_parameters",
+                        GetParameters.Request(names=[args.name]), args.timeout)
+            kind = resp.values[0].type if resp.values else 0
+            p = Parameter(args.name, Parameter.Type(kind) if kind else None,
+                          value).to_parameter_msg()
+        else:
+            p = Parameter(args.name, value=value).to_parameter_msg()
         resp = call(node, SetParameters, f"{name}/set_parameters",
                     SetParameters.Request(parameters=[p]), args.timeout)
         r = resp.results[0]

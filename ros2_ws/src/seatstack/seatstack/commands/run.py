@@ -7,13 +7,13 @@ recorder's bag of every graph topic) and ``comfort/`` (the monitor's own bag of 
 from __future__ import annotations
 
 import datetime as _dt
-import os
 import signal
 import sys
 import time
 from pathlib import Path
 
 from ..errors import LaunchError
+from ..launch.bringup import MANAGED, bring_up
 from ..launch.graph import RunOptions, build_params, emulator_args, graph_nodes, write_params
 from ..launch.processes import ProcessLauncher, graph_env
 
@@ -96,6 +96,10 @@ def launch_graph(opt: RunOptions, run_dir: Path, *, compose: bool = False,
     Raises LaunchError (after stopping everything) when a node fails at start-up.
     """
     params = build_params(opt)
+    # the managed nodes wait for the launcher's transitions (bring_up), but when composed
+    managed = () if compose else MANAGED[opt.plant]
+    for name in managed:
+        params[name]["ros__parameters"]["autostart"] = False
     params["recorder"]["ros__parameters"]["bag_dir"] = str(run_dir / "graph")
     params["comfort_monitor"]["ros__parameters"]["bag_dir"] = str(run_dir / "comfort")
     params_file = write_params(params, run_dir / "params.yaml")
@@ -118,6 +122,9 @@ def launch_graph(opt: RunOptions, run_dir: Path, *, compose: bool = False,
             for node in graph_nodes("sim"):
                 launcher.start(node.name, node.module)
             main_proc = launcher.get("seat_sim")
+        if managed:    # False if a process failed: _watch returns, and it is reported below
+            bring_up(launcher, managed, STARTUP_LIMIT_S,
+                     log=print if progress else (lambda _m: None))
         # lockstep runs as fast as the graph can go: slower than real time on a loaded machine
         _watch(launcher, main_proc, drive_s, extra_wait_s + (19 * drive_s if opt.lockstep
                                                               else 0.0), progress)

@@ -36,7 +36,7 @@ timestamp, ``publish_time`` the publisher's source timestamp (both system clock,
 Run by ``seat_common.node.run_node`` like every node, or with others in one process by
 ``run_nodes`` (``seatstack.nodes.composed``, ``seatstack.nodes.ancillary``). SIGINT/SIGTERM
 (``run_nodes``' handlers, not rclpy's: the context stays valid): stop spinning, then
-:meth:`RecorderNode.on_shutdown` drains the DDS queues and closes the bag completely; exit 0.
+:meth:`RecorderNode.on_exit` drains the DDS queues and closes the bag completely; exit 0.
 A failed write (disk full) sets ``finished``: the bag is closed, exit code 1.
 """
 from __future__ import annotations
@@ -423,7 +423,7 @@ class RecorderNode(Node):
             elif time.monotonic() - quiet_since >= quiet_s:
                 break
 
-    def on_shutdown(self) -> None:
+    def on_exit(self) -> None:
         """``run_nodes``, after SIGINT/SIGTERM, the end of another node's work or a failed
         write: drain the DDS queues, close the bag completely (``exit_code`` 1 if writing
         failed). Alone (``run_node``) or with other nodes in one process."""
@@ -471,7 +471,7 @@ def main(args: list[str] | None = None) -> int:
 
     ``run_node``'s own SIGINT/SIGTERM handlers (not rclpy's, which would shut the context
     down at once and lose the messages still queued in the DDS readers) stop the spinning;
-    :meth:`RecorderNode.on_shutdown` then drains the queues and closes the bag.
+    :meth:`RecorderNode.on_exit` then drains the queues and closes the bag.
     """
     return run_node(RecorderNode, args)
 

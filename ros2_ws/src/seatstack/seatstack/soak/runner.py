@@ -458,7 +458,7 @@ def _bag_report(run_dir: Path, instances: list[_Instance], faults: list[dict]) -
         },
         "plant": {k: sim["values"].get(k) for k in
                   ("steps", "published", "missed_steps", "overruns", "overrun_steps",
-                   "fail_passive_steps", "fail_passive_events", "cmd_conflicts",
+                   "samples_skipped", "fail_passive_steps", "fail_passive_events", "cmd_conflicts",
                    "conflict_steps", "latency_p50_ms", "latency_p99_ms")} if sim else {},
     }
 

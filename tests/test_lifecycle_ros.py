@@ -1,0 +1,197 @@
+"""Managed nodes end to end, in real processes: the plant and the controller start
+unconfigured when told to (``autostart: false``); ``seatstack lifecycle`` drives them through
+the standard lifecycle_msgs services; a configure that cannot design refuses, and so does the
+activate after it; while the plant is inactive, its own record (/seat/applied) shows u = 0
+with the reason ``inactive`` from the step it reported on. Nothing here depends on timing:
+each assertion is on a state the node reports or on the plant's record of every step."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from conftest import ros_env
+
+pytestmark = pytest.mark.ros
+
+CLI = [sys.executable, "-m", "seatstack.cli"]
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(CLI + list(args), capture_output=True, text=True, env=ros_env(),
+                          timeout=120)
+
+
+def _ok(*args: str) -> str:
+    p = _cli(*args)
+    assert p.returncode == 0, (args, p.stdout, p.stderr)
+    return p.stdout.strip()
+
+
+class AppliedRecord:
+    """Every /seat/applied message (the plant's record of each step), received here."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from geometry_msgs.msg import Vector3Stamped
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        self.context = rclpy.Context()
+        rclpy.init(args=[], context=self.context)
+        self.node = rclpy.create_node("applied_record", context=self.context)
+        self.rows: list[tuple[int, int, float]] = []   # (stamp ns, reason, u)
+        self._lock = threading.Lock()
+
+        def on(msg) -> None:
+            s = msg.header.stamp
+            with self._lock:
+                self.rows.append((s.sec * 1_000_000_000 + s.nanosec, int(msg.vector.x),
+                                  msg.vector.z))
+
+        self.node.create_subscription(Vector3Stamped, "/seat/applied", on,
+                                      QoSProfile(depth=5000,
+                                                 reliability=ReliabilityPolicy.RELIABLE))
+        from rclpy.executors import SingleThreadedExecutor
+        self.ex = SingleThreadedExecutor(context=self.context)
+        self.ex.add_node(self.node)
+        self._run = True
+        self._t = threading.Thread(target=self._spin, daemon=True)
+        self._t.start()
+
+    def _spin(self) -> None:
+        while self._run:
+            self.ex.spin_once(timeout_sec=0.05)
+
+    def array(self) -> np.ndarray:
+        with self._lock:
+            return np.array(self.rows, dtype=float).reshape(-1, 3)
+
+    def wait_for(self, pred, timeout_s: float, what: str) -> np.ndarray:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            a = self.array()
+            if a.size and pred(a):
+                return a
+            time.sleep(0.1)
+        raise AssertionError(f"{what}: not seen in /seat/applied within {timeout_s} s")
+
+    def close(self) -> None:
+        self._run = False
+        self._t.join(timeout=2)
+        self.ex.shutdown()
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+@pytest.fixture(scope="module")
+def graph(tmp_path_factory):
+    from inject import Graph
+    from seatstack.launch.graph import RunOptions
+    root = tmp_path_factory.mktemp("lifecycle")
+    opt = RunOptions(road="C", speed_kmh=60, controller="lqr", duration_s=600.0, seed=3,
+                     rt=False)
+    g = Graph(root, opt, overrides={
+        "seat_sim": {"autostart": False, "min_subscribers": 0},
+        "lqr_controller": {"autostart": False}})
+    rec = AppliedRecord()
+    try:
+        g.start("road")
+        g.start("controller")
+        g.start("sim")
+        yield g, rec
+    finally:
+        rec.close()
+        g.stop_all()
+
+
+def _status(g, node: str, since_ns: int, pred, timeout_s: float = 30.0) -> dict:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        for s in reversed(g.diag.of(node, since_ns)):
+            if pred(s["values"]):
+                return s
+        time.sleep(0.1)
+    raise AssertionError(f"no /diagnostics of {node} matching within {timeout_s} s")
+
+
+def test_managed_bring_up_refusals_and_an_inactive_plant_applies_zero(graph):
+    from seat_common.interfaces import APPLIED_FRESH, APPLIED_INACTIVE
+    from seat_control.lqr import PAPER_K
+    g, rec = graph
+    # both wait, unconfigured; the plant does not step
+    assert _ok("lifecycle", "seat_sim", "--timeout", "60") == "/seat_sim: unconfigured"
+    assert _ok("lifecycle", "lqr_controller", "--timeout", "60") == \
+        "/lqr_controller: unconfigured"
+
+    # a gain that destabilises the seat: configure refused (the reason in the node's log),
+    # and the activate after it refused, in one line each
+    bad = "[" + ", ".join(f"{-5 * k:.6g}" for k in PAPER_K) + "]"
+    _ok("param", "set", "lqr_controller", "K", bad)
+    p = _cli("lifecycle", "lqr_controller", "configure")
+    assert p.returncode == 2 and p.stderr.strip() == (
+        "ERROR: /lqr_controller refused configure in state unconfigured; it is unconfigured "
+        "(see its log for the reason)")
+    p = _cli("lifecycle", "lqr_controller", "activate")
+    assert p.returncode == 2 and p.stderr.strip() == (
+        "ERROR: /lqr_controller is unconfigured: activate starts from inactive")
+    log = (g.root / "logs" / "controller.log").read_text()
+    assert "configure refused in state unconfigured" in log
+    assert "gain K does not stabilise the seat" in log
+
+    # a good configuration: designed at configure, answering once active
+    _ok("param", "set", "lqr_controller", "K", "[]")
+    assert _ok("lifecycle", "lqr_controller", "configure") == \
+        "/lqr_controller: unconfigured -> inactive"
+    assert _ok("lifecycle", "lqr_controller", "activate") == \
+        "/lqr_controller: inactive -> active"
+    assert rec.array().size == 0, "the plant stepped before it was activated"
+    assert _ok("lifecycle", "seat_sim", "configure") == "/seat_sim: unconfigured -> inactive"
+    assert _ok("lifecycle", "seat_sim", "activate") == "/seat_sim: inactive -> active"
+    a = rec.wait_for(lambda a: int((a[:, 1] == APPLIED_FRESH).sum()) >= 500, 120,
+                     "500 fresh commands applied")
+    assert not (a[:, 1] == APPLIED_INACTIVE).any()
+
+    # deactivate the plant: from the step it reports on, every step applies u = 0, reason
+    # inactive, while the physics steps on
+    t = time.time_ns()
+    assert _ok("lifecycle", "seat_sim", "deactivate") == "/seat_sim: active -> inactive"
+    st = _status(g, "seat_sim", t, lambda v: v.get("lifecycle") == "inactive")
+    first = int(st["values"]["inactive_from_step"])
+    assert first > 0
+    stamps0 = rec.array()[0, 0]
+    k_of = lambda a: np.rint((a[:, 0] - stamps0) / 1e6).astype(int)   # noqa: E731
+    a = rec.wait_for(lambda a: k_of(a).max() >= first + 300, 60, "300 inactive steps")
+    k = k_of(a)
+    after = k >= first
+    assert after.sum() >= 300
+    assert (a[after, 1] == APPLIED_INACTIVE).all(), np.unique(a[after, 1])
+    assert (a[after, 2] == 0.0).all()
+    assert not (a[k < first - 1, 1] == APPLIED_INACTIVE).any()   # only from there on
+    assert np.array_equal(np.sort(k), np.arange(k.min(), k.max() + 1))  # every step recorded
+
+    # activate again: the controller's fresh commands apply again
+    assert _ok("lifecycle", "seat_sim", "activate") == "/seat_sim: inactive -> active"
+    n0 = len(a)
+    a = rec.wait_for(lambda a: int((a[n0:, 1] == APPLIED_FRESH).sum()) >= 200, 60,
+                     "fresh commands after re-activation")
+    # its counters: the inactive steps
+    sim = _status(g, "seat_sim", t, lambda v: v.get("lifecycle") == "active"
+                  and int(v["inactive_steps"]) > 0)["values"]
+    assert int(sim["inactive_steps"]) >= 300
+
+    # the controller deactivated: it answers no state (its own counters), and says why
+    t = time.time_ns()
+    assert _ok("lifecycle", "lqr_controller", "deactivate") == \
+        "/lqr_controller: active -> inactive"
+    c1 = _status(g, "lqr_controller", t, lambda v: v.get("lifecycle") == "inactive")["values"]
+    c2 = _status(g, "lqr_controller", t,
+                 lambda v: int(v["states_inactive"]) > int(c1["states_inactive"]) + 500)
+    assert c2["values"]["commands"] == c1["commands"]
+    assert c2["message"].startswith("lifecycle inactive")
+
+    # shutdown from any state ends in finalized
+    assert _ok("lifecycle", "lqr_controller", "shutdown") == \
+        "/lqr_controller: inactive -> finalized"
