@@ -33,6 +33,18 @@ def _values(n):
     return [float(x) for x in v]
 
 
+def _same_cdr(ours: bytes, ref: bytes, type_name: str) -> None:
+    """``ours`` equals rclpy's ``ref`` byte for byte, but for the alignment padding: CDR
+    leaves it unspecified, and rclpy's serialiser does not clear it (seen: 0x55 there)."""
+    from seat_common.cdr import Walker, FAST_TYPES
+    assert len(ours) == len(ref)
+    w = Walker(bytes(ours))
+    FAST_TYPES[type_name](w)
+    pad = set(w.padding)
+    diff = [i for i in range(len(ours)) if ours[i] != ref[i]]
+    assert all(i in pad for i in diff), [(i, ours[i], ref[i]) for i in diff if i not in pad]
+
+
 @pytest.mark.parametrize("trial", range(20))
 def test_state_template_equals_rclpy_serialisation(trial):
     frame = ["seat_link", "s", "a_much_longer_frame_name_x"][trial % 3]
@@ -44,7 +56,7 @@ def test_state_template_equals_rclpy_serialisation(trial):
     ref.header.frame_id = frame
     _stamp(ref, sec, nsec)
     data = tpl.encode(sec, nsec, *v)
-    assert data == serialize_message(ref)
+    _same_cdr(data, serialize_message(ref), "sensor_msgs/msg/JointState")
     back = deserialize_message(data, JointState)
     assert list(back.position) == v[0:3] and list(back.velocity) == v[3:6]
     assert list(back.effort) == v[6:9] and back.header.frame_id == frame
@@ -58,17 +70,20 @@ def test_imu_vector_and_tyre_templates_equal_rclpy(trial):
     imu = imu_message("seat_link", std)
     imu.linear_acceleration.z = a
     _stamp(imu, sec, nsec)
-    assert imu_template("seat_link", std).encode(sec, nsec, a) == serialize_message(imu)
+    _same_cdr(imu_template("seat_link", std).encode(sec, nsec, a), serialize_message(imu),
+              "sensor_msgs/msg/Imu")
     v = Vector3Stamped()
     v.header.frame_id = "bus_body"
     v.vector.x, v.vector.y, v.vector.z = x, y, z
     _stamp(v, sec, nsec)
-    assert vector_template("bus_body").encode(sec, nsec, x, y, z) == serialize_message(v)
+    _same_cdr(vector_template("bus_body").encode(sec, nsec, x, y, z), serialize_message(v),
+              "geometry_msgs/msg/Vector3Stamped")
     w = WrenchStamped()
     w.header.frame_id = TYRE_FRAME
     w.wrench.force.z = f
     _stamp(w, sec, nsec)
-    assert tyre_template().encode(sec, nsec, f) == serialize_message(w)
+    _same_cdr(tyre_template().encode(sec, nsec, f), serialize_message(w),
+              "geometry_msgs/msg/WrenchStamped")
     back = deserialize_message(tyre_template().encode(sec, nsec, f), WrenchStamped)
     assert back.wrench.force.z == f and back.header.stamp.nanosec == nsec
 

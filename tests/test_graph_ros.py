@@ -97,10 +97,12 @@ def test_topics_types_and_rates(drives, name):
     }
     for topic, ty in expected.items():
         assert run.topics.get(topic) == ty, (topic, run.topics)
-    # the plant's own counters: every step published its sample (an overrun's late)
+    # the plant's own counters: every step published its sample (an overrun's late), but
+    # those a bounded catch-up skipped, which it counted
     sim = run.last_diagnostic("seat_sim")["values"]
     published = int(sim["published"])
-    assert int(sim["steps"]) == DRIVE_S * 1000 and published == int(sim["steps"]) + 1
+    assert int(sim["steps"]) == DRIVE_S * 1000
+    assert published + int(sim["samples_skipped"]) == int(sim["steps"]) + 1
     # what the bag holds lies on the plant's grid: strictly increasing multiples of 1 ms,
     # within the drive, the record (/seat/applied) on the same stamps
     ds = np.diff(run.state_stamp_ns)

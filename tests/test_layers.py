@@ -20,14 +20,53 @@ CORE = [
 ]
 
 
+#: One fresh interpreter imports every core module with rclpy blocked: a module that pulls
+#: rclpy in (itself or through another) fails to import, and says through which import. A
+#: failed import is not cached, so a later module that needs it fails too. (One process
+#: instead of one per module: the imports are ~2 s of CPU each on this machine.)
+_PROBE = """
+import importlib, json, sys, traceback
+class Block:
+    def find_spec(self, name, path=None, target=None):
+        if name == "rclpy" or name.startswith("rclpy."):
+            raise ImportError("rclpy is blocked")
+sys.meta_path.insert(0, Block())
+out = {}
+for m in sys.argv[1:]:
+    try:
+        importlib.import_module(m)
+        out[m] = "ok"
+    except ImportError:
+        out[m] = traceback.format_exc(limit=-3)
+print(json.dumps({"modules": out, "rclpy_loaded": "rclpy" in sys.modules}))
+"""
+
+
+@pytest.fixture(scope="module")
+def core_imports():
+    import json
+    p = subprocess.run([sys.executable, "-c", _PROBE, *CORE], capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 0, p.stderr
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
 @pytest.mark.parametrize("module", CORE)
 @pytest.mark.slow
-def test_core_module_does_not_import_rclpy(module):
-    code = f"import sys, {module}; print('rclpy' in sys.modules)"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=120)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "False", f"{module} pulls in rclpy"
+def test_core_module_does_not_import_rclpy(module, core_imports):
+    assert core_imports["modules"][module] == "ok", f"{module} pulls in rclpy"
+    assert core_imports["rclpy_loaded"] is False
+
+
+@pytest.mark.slow
+def test_the_import_probe_catches_a_module_that_imports_rclpy():
+    """The probe itself: a node module (which needs rclpy) is reported."""
+    p = subprocess.run([sys.executable, "-c", _PROBE, "seat_common.node", "seat_sim.params"],
+                       capture_output=True, text=True, timeout=300)
+    import json
+    got = json.loads(p.stdout.strip().splitlines()[-1])["modules"]
+    assert "rclpy is blocked" in got["seat_common.node"]
+    assert got["seat_sim.params"] == "ok"
 
 
 @pytest.mark.ros

@@ -65,6 +65,36 @@ class AppliedRecord:
         while self._run:
             self.ex.spin_once(timeout_sec=0.05)
 
+    def transition(self, node: str, verb: str) -> str:
+        """``before -> after`` of one lifecycle transition of ``node``, through the standard
+        services, from this process (the CLI itself is tried in the test, a few times)."""
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState, GetState
+        ids = {"configure": 1, "cleanup": 2, "activate": 3, "deactivate": 4}
+
+        def call(srv, name, req):
+            cli = self.node.create_client(srv, f"/{node}/{name}")
+            try:
+                assert cli.wait_for_service(timeout_sec=60), f"/{node}/{name}"
+                fut = cli.call_async(req)
+                end = time.monotonic() + 60
+                while not fut.done() and time.monotonic() < end:
+                    time.sleep(0.01)
+                assert fut.done(), f"/{node}/{name} did not answer"
+                return fut.result()
+            finally:
+                self.node.destroy_client(cli)
+        before = call(GetState, "get_state", GetState.Request()).current_state.label
+        if verb == "shutdown":
+            tid = {"unconfigured": 5, "inactive": 6, "active": 7}[before]
+        else:
+            tid = ids[verb]
+        ok = call(ChangeState, "change_state",
+                  ChangeState.Request(transition=Transition(id=tid))).success
+        after = call(GetState, "get_state", GetState.Request()).current_state.label
+        assert ok, f"{node} refused {verb}: {before} -> {after}"
+        return f"{before} -> {after}"
+
     def array(self) -> np.ndarray:
         with self._lock:
             return np.array(self.rows, dtype=float).reshape(-1, 3)
@@ -123,8 +153,8 @@ def test_managed_bring_up_refusals_and_an_inactive_plant_applies_zero(graph):
     g, rec = graph
     # both wait, unconfigured; the plant does not step
     assert _ok("lifecycle", "seat_sim", "--timeout", "60") == "/seat_sim: unconfigured"
-    assert _ok("lifecycle", "lqr_controller", "--timeout", "60") == \
-        "/lqr_controller: unconfigured"
+    assert rec.transition("lqr_controller", "configure") == "unconfigured -> inactive"
+    assert rec.transition("lqr_controller", "cleanup") == "inactive -> unconfigured"
 
     # a gain that destabilises the seat: configure refused (the reason in the node's log),
     # and the activate after it refused, in one line each
@@ -145,11 +175,10 @@ def test_managed_bring_up_refusals_and_an_inactive_plant_applies_zero(graph):
     _ok("param", "set", "lqr_controller", "K", "[]")
     assert _ok("lifecycle", "lqr_controller", "configure") == \
         "/lqr_controller: unconfigured -> inactive"
-    assert _ok("lifecycle", "lqr_controller", "activate") == \
-        "/lqr_controller: inactive -> active"
+    assert rec.transition("lqr_controller", "activate") == "inactive -> active"
     assert rec.array().size == 0, "the plant stepped before it was activated"
-    assert _ok("lifecycle", "seat_sim", "configure") == "/seat_sim: unconfigured -> inactive"
-    assert _ok("lifecycle", "seat_sim", "activate") == "/seat_sim: inactive -> active"
+    assert rec.transition("seat_sim", "configure") == "unconfigured -> inactive"
+    assert rec.transition("seat_sim", "activate") == "inactive -> active"
     a = rec.wait_for(lambda a: int((a[:, 1] == APPLIED_FRESH).sum()) >= 500, 120,
                      "500 fresh commands applied")
     assert not (a[:, 1] == APPLIED_INACTIVE).any()
@@ -157,23 +186,22 @@ def test_managed_bring_up_refusals_and_an_inactive_plant_applies_zero(graph):
     # deactivate the plant: from the step it reports on, every step applies u = 0, reason
     # inactive, while the physics steps on
     t = time.time_ns()
-    assert _ok("lifecycle", "seat_sim", "deactivate") == "/seat_sim: active -> inactive"
+    assert rec.transition("seat_sim", "deactivate") == "active -> inactive"
     st = _status(g, "seat_sim", t, lambda v: v.get("lifecycle") == "inactive")
-    first = int(st["values"]["inactive_from_step"])
-    assert first > 0
-    stamps0 = rec.array()[0, 0]
-    k_of = lambda a: np.rint((a[:, 0] - stamps0) / 1e6).astype(int)   # noqa: E731
-    a = rec.wait_for(lambda a: k_of(a).max() >= first + 300, 60, "300 inactive steps")
-    k = k_of(a)
-    after = k >= first
+    assert int(st["values"]["inactive_from_step"]) > 0
+    first_ns = int(st["values"]["inactive_from_stamp_ns"])     # that step's stamp
+    a = rec.wait_for(lambda a: a[:, 0].max() >= first_ns + 300e6, 60, "300 inactive steps")
+    after = a[:, 0] >= first_ns
     assert after.sum() >= 300
     assert (a[after, 1] == APPLIED_INACTIVE).all(), np.unique(a[after, 1])
     assert (a[after, 2] == 0.0).all()
-    assert not (a[k < first - 1, 1] == APPLIED_INACTIVE).any()   # only from there on
+    # only from there on (one step before may be inactive too: it was being decided)
+    assert not (a[a[:, 0] < first_ns - 1e6, 1] == APPLIED_INACTIVE).any()
+    k = np.rint((a[:, 0] - a[0, 0]) / 1e6).astype(int)
     assert np.array_equal(np.sort(k), np.arange(k.min(), k.max() + 1))  # every step recorded
 
     # activate again: the controller's fresh commands apply again
-    assert _ok("lifecycle", "seat_sim", "activate") == "/seat_sim: inactive -> active"
+    assert rec.transition("seat_sim", "activate") == "inactive -> active"
     n0 = len(a)
     a = rec.wait_for(lambda a: int((a[n0:, 1] == APPLIED_FRESH).sum()) >= 200, 60,
                      "fresh commands after re-activation")
@@ -184,8 +212,7 @@ def test_managed_bring_up_refusals_and_an_inactive_plant_applies_zero(graph):
 
     # the controller deactivated: it answers no state (its own counters), and says why
     t = time.time_ns()
-    assert _ok("lifecycle", "lqr_controller", "deactivate") == \
-        "/lqr_controller: active -> inactive"
+    assert rec.transition("lqr_controller", "deactivate") == "active -> inactive"
     c1 = _status(g, "lqr_controller", t, lambda v: v.get("lifecycle") == "inactive")["values"]
     c2 = _status(g, "lqr_controller", t,
                  lambda v: int(v["states_inactive"]) > int(c1["states_inactive"]) + 500)
@@ -195,3 +222,4 @@ def test_managed_bring_up_refusals_and_an_inactive_plant_applies_zero(graph):
     # shutdown from any state ends in finalized
     assert _ok("lifecycle", "lqr_controller", "shutdown") == \
         "/lqr_controller: inactive -> finalized"
+    assert rec.transition("seat_sim", "shutdown") == "active -> finalized"

@@ -91,14 +91,16 @@ def test_the_recorders_losses_are_accounted_exactly(soak):
     tests/test_graph_ros.py)."""
     _p, r, _d = soak
     lines = []
-    for topic, n in (("/seat/state", DURATION_S * 1000 + 1), ("/seat/imu", DURATION_S * 1000 + 1),
-                     ("/bus/tyre_force", DURATION_S * 1000 + 1),
-                     ("/seat/applied", DURATION_S * 1000)):
+    # every step's record; every sample but those a bounded catch-up skipped (counted)
+    skipped = int(r["plant"]["samples_skipped"])
+    samples = DURATION_S * 1000 + 1 - skipped
+    for topic, n in (("/seat/state", samples), ("/seat/imu", samples),
+                     ("/bus/tyre_force", samples), ("/seat/applied", DURATION_S * 1000)):
         e = r["loss"][topic]
         assert e["published"] == n and e["lost"] >= 0, (topic, e)
         assert e["recorded"] + e["lost"] == e["published"], (topic, e)
         lines.append(f"{topic} {e['lost']}")
-    print("\nrecorder losses: " + ", ".join(lines))
+    print("\nrecorder losses: " + ", ".join(lines) + f"; samples skipped by the plant {skipped}")
     cmd = r["loss"]["/seat/actuator_cmd"]
     n = len(r["faults"])
     assert len(cmd["per_instance"]) == n + 1                   # one restart per fault

@@ -96,6 +96,8 @@ class Walker:
     pos: int = 4
     fields: dict = field(default_factory=dict)
     keys: list = field(default_factory=list)
+    #: offsets of the alignment padding passed over (its bytes are unspecified in CDR)
+    padding: list = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if len(self.data) < 4:
@@ -108,7 +110,9 @@ class Walker:
 
     def _align(self, n: int) -> None:
         rel = self.pos - 4
-        self.pos = 4 + (rel + n - 1) // n * n
+        start, self.pos = self.pos, 4 + (rel + n - 1) // n * n
+        if self.pos > start:
+            self.padding.extend(range(start, self.pos))
 
     def _need(self, n: int) -> None:
         if self.pos + n > len(self.data):

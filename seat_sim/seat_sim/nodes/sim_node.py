@@ -167,6 +167,7 @@ class SimNode(ManagedNode):
         self._running = True
         self.actuator_on = False   # the command path (lifecycle: active)
         self.inactive_from_step = -1   # the first step of the last deactivation
+        self.inactive_from_stamp_ns = 0  # ... and its stamp (that of state k)
         self._ending = False       # a cleanup is ending the drive: the node stays up
         self.create_timer(1.0, self._publish_diagnostics)
         self.cmd_conflict = ""   # non-empty: more than one publisher on the command topic
@@ -260,6 +261,7 @@ class SimNode(ManagedNode):
         self.actuator_on = False                   # read by the loop at the next step
         # sample _k is out, so step _k + 1 and every later one is decided with u = 0
         self.inactive_from_step = self._k + 1
+        self.inactive_from_stamp_ns = self._stamp0_ns + self.inactive_from_step * self.dt_ns
         self.get_logger().info(f"command path off: u = 0 from step {self.inactive_from_step}")
 
     def cleanup_node(self) -> None:
@@ -487,6 +489,7 @@ class SimNode(ManagedNode):
         values["sim_time_s"] = max(self._k, 0) * self.dt_s
         values["lifecycle"] = self.lifecycle_state
         values["inactive_from_step"] = self.inactive_from_step
+        values["inactive_from_stamp_ns"] = self.inactive_from_stamp_ns
         if self.cmd_conflict:
             level, msg = ERROR, (f"several publishers on {TOPICS.command} ({self.cmd_conflict})"
                                  ": applying u = 0")
