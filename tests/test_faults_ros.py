@@ -660,7 +660,8 @@ def test_recorder_sigkill_bag_recovers_up_to_the_last_chunk(graph_run):
         holes += missing
         lines.append(f"plant run {i + 1}: {k.size} of {k[-1] + 1} states, {missing} missing")
     t0 = int(bag.stamp[segs[-1]].min())
-    published = int(ph.data["sim_at_rec_kill"]["values"]["published"])
+    v = ph.data["sim_at_rec_kill"]["values"]
+    published = int(v["published"]) + int(v.get("samples_skipped", 0))   # states k it made
     tail = published - (int(bag.stamp[segs[-1]].max()) - t0) // DT - 1
     ph.data["recorder_loss"] = {"tail": int(tail), "holes": holes, "runs": lines}
     print(f"\nrecorder SIGKILL: {'; '.join(lines)}; the tail lost with the open chunk: "

@@ -107,7 +107,8 @@ def test_topics_types_and_rates(drives, name):
     # within the drive, the record (/seat/applied) on the same stamps
     ds = np.diff(run.state_stamp_ns)
     assert np.all(ds > 0) and np.all(ds % 1_000_000 == 0)
-    assert (run.state_stamp_ns[-1] - run.state_stamp_ns[0]) // 1_000_000 < published
+    steps = int(sim["steps"])
+    assert (run.state_stamp_ns[-1] - run.state_stamp_ns[0]) // 1_000_000 <= steps
     assert len(run.imu_t) <= published and len(run.state_stamp_ns) <= published
     assert np.isin(run.applied_stamp_ns, run.state_stamp_ns).any()
     kept = len(run.state_stamp_ns) / published
@@ -116,6 +117,7 @@ def test_topics_types_and_rates(drives, name):
         # lockstep: the plant let its reliable readers catch up every 250 steps, so the
         # bag holds every sample (in real time that depends on the recorder keeping up, a
         # figure printed above and measured by `seatstack bench`)
+        assert int(sim["samples_skipped"]) == 0           # lockstep never overruns
         assert len(run.state_stamp_ns) == published and np.all(ds == 1_000_000)
         assert len(run.imu_t) == published
         assert np.array_equal(run.applied_stamp_ns, run.state_stamp_ns[:-1])

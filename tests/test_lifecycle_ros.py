@@ -65,36 +65,6 @@ class AppliedRecord:
         while self._run:
             self.ex.spin_once(timeout_sec=0.05)
 
-    def transition(self, node: str, verb: str) -> str:
-        """``before -> after`` of one lifecycle transition of ``node``, through the standard
-        services, from this process (the CLI itself is tried in the test, a few times)."""
-        from lifecycle_msgs.msg import Transition
-        from lifecycle_msgs.srv import ChangeState, GetState
-        ids = {"configure": 1, "cleanup": 2, "activate": 3, "deactivate": 4}
-
-        def call(srv, name, req):
-            cli = self.node.create_client(srv, f"/{node}/{name}")
-            try:
-                assert cli.wait_for_service(timeout_sec=60), f"/{node}/{name}"
-                fut = cli.call_async(req)
-                end = time.monotonic() + 60
-                while not fut.done() and time.monotonic() < end:
-                    time.sleep(0.01)
-                assert fut.done(), f"/{node}/{name} did not answer"
-                return fut.result()
-            finally:
-                self.node.destroy_client(cli)
-        before = call(GetState, "get_state", GetState.Request()).current_state.label
-        if verb == "shutdown":
-            tid = {"unconfigured": 5, "inactive": 6, "active": 7}[before]
-        else:
-            tid = ids[verb]
-        ok = call(ChangeState, "change_state",
-                  ChangeState.Request(transition=Transition(id=tid))).success
-        after = call(GetState, "get_state", GetState.Request()).current_state.label
-        assert ok, f"{node} refused {verb}: {before} -> {after}"
-        return f"{before} -> {after}"
-
     def array(self) -> np.ndarray:
         with self._lock:
             return np.array(self.rows, dtype=float).reshape(-1, 3)
@@ -127,14 +97,36 @@ def graph(tmp_path_factory):
         "seat_sim": {"autostart": False, "min_subscribers": 0},
         "lqr_controller": {"autostart": False}})
     rec = AppliedRecord()
+    from seatstack.commands._graph_client import client
     try:
-        g.start("road")
-        g.start("controller")
-        g.start("sim")
-        yield g, rec
+        with client() as svc:
+            rec.svc = svc
+            g.start("road")
+            g.start("controller")
+            g.start("sim")
+            yield g, rec
     finally:
         rec.close()
         g.stop_all()
+
+
+def _transition(rec, node: str, verb: str) -> str:
+    """``before -> after`` of one lifecycle transition of ``node``, through the standard
+    services, from this process (the CLI itself is tried in the test, a few times), with
+    the same lost-response handling as the CLI."""
+    from seatstack.commands._graph_client import change_state
+    ids = {"configure": 1, "cleanup": 2, "activate": 3, "deactivate": 4}
+    if verb == "shutdown":
+        from seatstack.commands._graph_client import call
+        from lifecycle_msgs.srv import GetState
+        now = call(rec.svc, GetState, f"/{node}/get_state", GetState.Request(),
+                   60.0).current_state.label
+        tid = {"unconfigured": 5, "inactive": 6, "active": 7}[now]
+    else:
+        tid = ids[verb]
+    ok, before, after = change_state(rec.svc, f"/{node}", tid, 60.0)
+    assert ok, f"{node} refused {verb}: {before} -> {after}"
+    return f"{before} -> {after}"
 
 
 def _status(g, node: str, since_ns: int, pred, timeout_s: float = 30.0) -> dict:
@@ -153,8 +145,8 @@ def test_managed_bring_up_refusals_and_an_inactive_plant_applies_zero(graph):
     g, rec = graph
     # both wait, unconfigured; the plant does not step
     assert _ok("lifecycle", "seat_sim", "--timeout", "60") == "/seat_sim: unconfigured"
-    assert rec.transition("lqr_controller", "configure") == "unconfigured -> inactive"
-    assert rec.transition("lqr_controller", "cleanup") == "inactive -> unconfigured"
+    assert _transition(rec, "lqr_controller", "configure") == "unconfigured -> inactive"
+    assert _transition(rec, "lqr_controller", "cleanup") == "inactive -> unconfigured"
 
     # a gain that destabilises the seat: configure refused (the reason in the node's log),
     # and the activate after it refused, in one line each
@@ -175,10 +167,10 @@ def test_managed_bring_up_refusals_and_an_inactive_plant_applies_zero(graph):
     _ok("param", "set", "lqr_controller", "K", "[]")
     assert _ok("lifecycle", "lqr_controller", "configure") == \
         "/lqr_controller: unconfigured -> inactive"
-    assert rec.transition("lqr_controller", "activate") == "inactive -> active"
+    assert _transition(rec, "lqr_controller", "activate") == "inactive -> active"
     assert rec.array().size == 0, "the plant stepped before it was activated"
-    assert rec.transition("seat_sim", "configure") == "unconfigured -> inactive"
-    assert rec.transition("seat_sim", "activate") == "inactive -> active"
+    assert _transition(rec, "seat_sim", "configure") == "unconfigured -> inactive"
+    assert _transition(rec, "seat_sim", "activate") == "inactive -> active"
     a = rec.wait_for(lambda a: int((a[:, 1] == APPLIED_FRESH).sum()) >= 500, 120,
                      "500 fresh commands applied")
     assert not (a[:, 1] == APPLIED_INACTIVE).any()
@@ -186,22 +178,21 @@ def test_managed_bring_up_refusals_and_an_inactive_plant_applies_zero(graph):
     # deactivate the plant: from the step it reports on, every step applies u = 0, reason
     # inactive, while the physics steps on
     t = time.time_ns()
-    assert rec.transition("seat_sim", "deactivate") == "active -> inactive"
+    assert _transition(rec, "seat_sim", "deactivate") == "active -> inactive"
     st = _status(g, "seat_sim", t, lambda v: v.get("lifecycle") == "inactive")
     assert int(st["values"]["inactive_from_step"]) > 0
     first_ns = int(st["values"]["inactive_from_stamp_ns"])     # that step's stamp
-    a = rec.wait_for(lambda a: a[:, 0].max() >= first_ns + 300e6, 60, "300 inactive steps")
+    a = rec.wait_for(lambda a: (a[:, 0] >= first_ns).sum() >= 300, 60, "300 inactive steps")
     after = a[:, 0] >= first_ns
-    assert after.sum() >= 300
     assert (a[after, 1] == APPLIED_INACTIVE).all(), np.unique(a[after, 1])
     assert (a[after, 2] == 0.0).all()
     # only from there on (one step before may be inactive too: it was being decided)
     assert not (a[a[:, 0] < first_ns - 1e6, 1] == APPLIED_INACTIVE).any()
-    k = np.rint((a[:, 0] - a[0, 0]) / 1e6).astype(int)
-    assert np.array_equal(np.sort(k), np.arange(k.min(), k.max() + 1))  # every step recorded
+    # (this process may not receive every record: a reliable writer with a bounded history
+    # drops what a slow reader has not acknowledged; the plant's counters are exact)
 
     # activate again: the controller's fresh commands apply again
-    assert rec.transition("seat_sim", "activate") == "inactive -> active"
+    assert _transition(rec, "seat_sim", "activate") == "inactive -> active"
     n0 = len(a)
     a = rec.wait_for(lambda a: int((a[n0:, 1] == APPLIED_FRESH).sum()) >= 200, 60,
                      "fresh commands after re-activation")
@@ -212,7 +203,7 @@ def test_managed_bring_up_refusals_and_an_inactive_plant_applies_zero(graph):
 
     # the controller deactivated: it answers no state (its own counters), and says why
     t = time.time_ns()
-    assert rec.transition("lqr_controller", "deactivate") == "active -> inactive"
+    assert _transition(rec, "lqr_controller", "deactivate") == "active -> inactive"
     c1 = _status(g, "lqr_controller", t, lambda v: v.get("lifecycle") == "inactive")["values"]
     c2 = _status(g, "lqr_controller", t,
                  lambda v: int(v["states_inactive"]) > int(c1["states_inactive"]) + 500)
@@ -222,4 +213,4 @@ def test_managed_bring_up_refusals_and_an_inactive_plant_applies_zero(graph):
     # shutdown from any state ends in finalized
     assert _ok("lifecycle", "lqr_controller", "shutdown") == \
         "/lqr_controller: inactive -> finalized"
-    assert rec.transition("seat_sim", "shutdown") == "active -> finalized"
+    assert _transition(rec, "seat_sim", "shutdown") == "active -> finalized"

@@ -35,10 +35,7 @@ def _state(node, name: str, timeout_s: float):
 
 
 def run(args: argparse.Namespace) -> int:
-    from lifecycle_msgs.msg import Transition
-    from lifecycle_msgs.srv import ChangeState
-
-    from ._graph_client import GraphError, call, client, node_name
+    from ._graph_client import GraphError, change_state, client, node_name
 
     name = node_name(args.node)
     if not args.timeout > 0:
@@ -58,11 +55,9 @@ def run(args: argparse.Namespace) -> int:
             if before.label != want:
                 raise GraphError(f"{name} is {before.label}: {args.action} starts from "
                                  f"{want}")
-        req = ChangeState.Request(transition=Transition(id=tid))
-        resp = call(node, ChangeState, f"{name}/change_state", req, args.timeout)
-        after = _state(node, name, args.timeout)
-        if not resp.success:
+        ok, _before, after = change_state(node, name, tid, args.timeout)
+        if not ok:
             raise GraphError(f"{name} refused {args.action} in state {before.label}; it is "
-                             f"{after.label} (see its log for the reason)")
-        print(f"{name}: {before.label} -> {after.label}")
+                             f"{after} (see its log for the reason)")
+        print(f"{name}: {before.label} -> {after}")
     return 0

@@ -49,10 +49,9 @@ def bring_up(launcher: ProcessLauncher, names: tuple[str, ...], timeout_s: float
     the caller reports it. Raises :class:`LaunchError` if a node does not offer its
     lifecycle services within ``timeout_s`` [s] or refuses a transition.
     """
-    from lifecycle_msgs.msg import Transition
-    from lifecycle_msgs.srv import ChangeState, GetState
+    from lifecycle_msgs.srv import ChangeState
 
-    from ..commands._graph_client import call, client
+    from ..commands._graph_client import change_state, client
     ns = launcher.namespace.rstrip("/")
     full = {n: f"{ns}/{n}" if ns else f"/{n}" for n in names}
     with _graph_environment(launcher.env), client() as node:
@@ -71,13 +70,8 @@ def bring_up(launcher: ProcessLauncher, names: tuple[str, ...], timeout_s: float
                 node.destroy_client(cli)
         for tid, verb in ((_CONFIGURE, "configure"), (_ACTIVATE, "activate")):
             for name in names:
-                before = call(node, GetState, f"{full[name]}/get_state", GetState.Request(),
-                              30.0).current_state.label
-                resp = call(node, ChangeState, f"{full[name]}/change_state",
-                            ChangeState.Request(transition=Transition(id=tid)), 60.0)
-                after = call(node, GetState, f"{full[name]}/get_state", GetState.Request(),
-                             30.0).current_state.label
-                if not resp.success:
+                ok, before, after = change_state(node, full[name], tid, 60.0)
+                if not ok:
                     if launcher.failed():
                         return False
                     raise LaunchError(f"{name} refused {verb} ({before} -> {after}); see "
