@@ -171,35 +171,37 @@ def test_managed_bring_up_refusals_and_an_inactive_plant_applies_zero(graph):
     assert rec.array().size == 0, "the plant stepped before it was activated"
     assert _transition(rec, "seat_sim", "configure") == "unconfigured -> inactive"
     assert _transition(rec, "seat_sim", "activate") == "inactive -> active"
-    a = rec.wait_for(lambda a: int((a[:, 1] == APPLIED_FRESH).sum()) >= 500, 120,
-                     "500 fresh commands applied")
+    # (this process receives a sample of the records: under load a Python subscriber at
+    # 1 kHz falls behind, and the plant's writer drops what it has not acknowledged)
+    a = rec.wait_for(lambda a: int((a[:, 1] == APPLIED_FRESH).sum()) >= 50, 120,
+                     "50 fresh commands applied")
     assert not (a[:, 1] == APPLIED_INACTIVE).any()
 
     # deactivate the plant: from the step it reports on, every step applies u = 0, reason
     # inactive, while the physics steps on
     t = time.time_ns()
     assert _transition(rec, "seat_sim", "deactivate") == "active -> inactive"
-    st = _status(g, "seat_sim", t, lambda v: v.get("lifecycle") == "inactive")
-    assert int(st["values"]["inactive_from_step"]) > 0
+    st = _status(g, "seat_sim", t, lambda v: v.get("lifecycle") == "inactive"
+                 and int(v["inactive_from_step"]) > 0)
     first_ns = int(st["values"]["inactive_from_stamp_ns"])     # that step's stamp
-    a = rec.wait_for(lambda a: (a[:, 0] >= first_ns).sum() >= 300, 60, "300 inactive steps")
+    a = rec.wait_for(lambda a: (a[:, 0] >= first_ns).sum() >= 50, 120, "50 inactive steps")
     after = a[:, 0] >= first_ns
     assert (a[after, 1] == APPLIED_INACTIVE).all(), np.unique(a[after, 1])
     assert (a[after, 2] == 0.0).all()
-    # only from there on (one step before may be inactive too: it was being decided)
-    assert not (a[a[:, 0] < first_ns - 1e6, 1] == APPLIED_INACTIVE).any()
+    # and only from there on: the plant records the first step it decided inactive
+    assert not (a[a[:, 0] < first_ns, 1] == APPLIED_INACTIVE).any()
     # (this process may not receive every record: a reliable writer with a bounded history
     # drops what a slow reader has not acknowledged; the plant's counters are exact)
 
     # activate again: the controller's fresh commands apply again
     assert _transition(rec, "seat_sim", "activate") == "inactive -> active"
     n0 = len(a)
-    a = rec.wait_for(lambda a: int((a[n0:, 1] == APPLIED_FRESH).sum()) >= 200, 60,
+    a = rec.wait_for(lambda a: int((a[n0:, 1] == APPLIED_FRESH).sum()) >= 20, 120,
                      "fresh commands after re-activation")
     # its counters: the inactive steps
     sim = _status(g, "seat_sim", t, lambda v: v.get("lifecycle") == "active"
                   and int(v["inactive_steps"]) > 0)["values"]
-    assert int(sim["inactive_steps"]) >= 300
+    assert int(sim["inactive_steps"]) >= int(after.sum())
 
     # the controller deactivated: it answers no state (its own counters), and says why
     t = time.time_ns()

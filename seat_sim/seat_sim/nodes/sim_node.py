@@ -166,7 +166,8 @@ class SimNode(ManagedNode):
         self.finished = False
         self._running = True
         self.actuator_on = False   # the command path (lifecycle: active)
-        self.inactive_from_step = -1   # the first step of the last deactivation
+        self._inactive_seen = False
+        self.inactive_from_step = -1   # the first step decided inactive, last deactivation
         self.inactive_from_stamp_ns = 0  # ... and its stamp (that of state k)
         self._ending = False       # a cleanup is ending the drive: the node stays up
         self.create_timer(1.0, self._publish_diagnostics)
@@ -258,11 +259,8 @@ class SimNode(ManagedNode):
             self._thread.start()
 
     def deactivate_node(self) -> None:
-        self.actuator_on = False                   # read by the loop at the next step
-        # sample _k is out, so step _k + 1 and every later one is decided with u = 0
-        self.inactive_from_step = self._k + 1
-        self.inactive_from_stamp_ns = self._stamp0_ns + self.inactive_from_step * self.dt_ns
-        self.get_logger().info(f"command path off: u = 0 from step {self.inactive_from_step}")
+        self.actuator_on = False   # the loop decides every later step with u = 0, and
+        # records the first of them (inactive_from_step)
 
     def cleanup_node(self) -> None:
         self._end_drive()
@@ -431,8 +429,14 @@ class SimNode(ManagedNode):
         else:
             zeta = self.road[k % _ROAD_RING]
         events = c["fail_passive_events"]
+        inactive = not self.actuator_on
+        if inactive != self._inactive_seen:       # a transition: the loop's own record
+            self._inactive_seen = inactive
+            if inactive:
+                self.inactive_from_step = k
+                self.inactive_from_stamp_ns = self._stamp0_ns + k * self.dt_ns
         u, why, age = self.device.step(k, zeta, conflict=bool(self.cmd_conflict),
-                                       inactive=not self.actuator_on)
+                                       inactive=inactive)
         if c["fail_passive_events"] != events:
             self._report_fail_passive(age if age >= 0 else k)
         # the plant's own record of what it applied over step k -> k+1
