@@ -203,6 +203,20 @@ def test_managed_bring_up_refusals_and_an_inactive_plant_applies_zero(graph):
                   and int(v["inactive_steps"]) > 0)["values"]
     assert int(sim["inactive_steps"]) >= int(after.sum())
 
+    # cleanup ends the drive but not the node; configure + activate start a new drive from
+    # rest, and the controller's commands apply again
+    assert _transition(rec, "seat_sim", "deactivate") == "active -> inactive"
+    assert _transition(rec, "seat_sim", "cleanup") == "inactive -> unconfigured"
+    sim_log = g.root / "logs" / "sim.log"
+    assert sim_log.read_text().count("drive ended by cleanup") == 1
+    assert _transition(rec, "seat_sim", "configure") == "unconfigured -> inactive"
+    assert _transition(rec, "seat_sim", "activate") == "inactive -> active"
+    n0 = len(rec.array())
+    rec.wait_for(lambda a: int((a[n0:, 1] == APPLIED_FRESH).sum()) >= 20, 120,
+                 "fresh commands in the drive after cleanup")
+    assert sim_log.read_text().count("graph complete: stepping") == 2
+    assert g.proc("sim").poll() is None, "the plant exited on cleanup"
+
     # the controller deactivated: it answers no state (its own counters), and says why
     t = time.time_ns()
     assert _transition(rec, "lqr_controller", "deactivate") == "active -> inactive"

@@ -81,6 +81,11 @@ CONTROLLER_PARAMS = (
 ) + PLANT_PARAMS + RT_PARAMS + LIFECYCLE_PARAMS
 
 
+def _plain(value):
+    """A parameter value as plain Python (rclpy gives array.array for double arrays)."""
+    return list(value) if type(value).__name__ in ("array", "list", "tuple") else value
+
+
 def _accel_z(msg) -> float:
     """Vertical acceleration of an Imu sample with gravity removed [m/s^2]."""
     return msg.linear_acceleration.z - GRAVITY_M_S2
@@ -111,8 +116,7 @@ class ControllerNode(ManagedNode):
         self.kf = None
         if self.cfg["estimator"] == "kalman":
             self._design_kalman(self.cfg)
-        self.stroke_limit_m = self.cfg["stroke_limit_m"]
-        self.stroke_taper = self.cfg["stroke_taper"]
+        self._set_guard(self.cfg["stroke_limit_m"], self.cfg["stroke_taper"])
         # 1 s of commands kept for reliable readers that fall behind (the recorder): with
         # depth 10 a recorder stalled for 10 ms lost commands for good. The plant reads best
         # effort depth 1, so this does not queue anything on the control path.
@@ -176,18 +180,15 @@ class ControllerNode(ManagedNode):
         cfg = dict(self.cfg)
         for name in _DYNAMIC_KEYS:
             try:
-                v = self.get_parameter(name).value
+                cfg[name] = _plain(self.get_parameter(name).value)
             except ParameterUninitializedException:   # declared without a value (K = [])
                 continue
-            cfg[name] = list(v) if type(v).__name__ in ("array", "list", "tuple") else v
         law = self._design(cfg)                       # StartupError: configure refused
-        K = np.ascontiguousarray(law.K, dtype=float)
-        with self._lock:
-            if self.kf is not None:
-                self.kf.set_gain(K)
-            self.cfg, self.law, self.K = cfg, law, K
-        self.stroke_limit_m = cfg["stroke_limit_m"]
-        self.stroke_taper = cfg["stroke_taper"]
+        try:
+            self._install(cfg, law)
+        except ValueError as exc:
+            raise StartupError(f"lqr_controller: {exc}") from None
+        self._set_guard(cfg["stroke_limit_m"], cfg["stroke_taper"])
         self.get_logger().info(f"configured {law.name}: K = "
                                f"{np.array2string(self.K, precision=4)}")
 
@@ -364,13 +365,9 @@ class ControllerNode(ManagedNode):
         guard = {p.name: float(p.value) for p in params
                  if p.name in ("stroke_limit_m", "stroke_taper")}
         if guard:
-            self.stroke_limit_m = guard.get("stroke_limit_m", self.stroke_limit_m)
-            self.stroke_taper = guard.get("stroke_taper", self.stroke_taper)
-            if self.kf is not None:         # the same guard on the estimate
-                self.kf.stroke_limit_m = self.stroke_limit_m
-                self.kf.stroke_taper = self.stroke_taper
-        changes = {p.name: (list(p.value) if type(p.value).__name__ in ("array", "list", "tuple")
-                            else p.value) for p in params if p.name in _DESIGN_KEYS}
+            self._set_guard(guard.get("stroke_limit_m", self.stroke_limit_m),
+                            guard.get("stroke_taper", self.stroke_taper))
+        changes = {p.name: _plain(p.value) for p in params if p.name in _DESIGN_KEYS}
         if not changes:
             return SetParametersResult(successful=True)
         cfg = dict(self.cfg)
@@ -412,22 +409,31 @@ class ControllerNode(ManagedNode):
             self.counters["redesign_failures"] += 1
             self.get_logger().error(f"redesign refused, keeping the old gain: {exc}")
             return
+        try:
+            self._install(cfg, law)
+        except ValueError as exc:
+            self.counters["redesign_failures"] += 1
+            self.get_logger().error(f"redesign refused, keeping the old gain: {exc}")
+            return
+        self.counters["redesigns"] += 1
+        self.get_logger().info(f"redesigned {law.name}: K = {np.array2string(self.K, precision=4)}")
+
+    def _install(self, cfg: dict, law) -> None:
+        """Make ``law``'s gain (designed from ``cfg``) the running one, on the full-state and
+        the estimator path at once; ValueError (nothing changed) if the filter refuses it."""
         K = np.ascontiguousarray(law.K, dtype=float)
         with self._lock:
             if self.kf is not None:
-                # validates, then one reference assignment: the estimator path feeds back
-                # the old or the new gain, the same as the full-state path
-                try:
-                    self.kf.set_gain(K)
-                except ValueError as exc:
-                    self.counters["redesign_failures"] += 1
-                    self.get_logger().error(f"redesign refused, keeping the old gain: {exc}")
-                    return
-            self.cfg = cfg
-            self.law = law
+                self.kf.set_gain(K)         # validates first, then one reference assignment
+            self.cfg, self.law = cfg, law
             self.K = K                      # one reference assignment: old or new gain
-            self.counters["redesigns"] += 1
-        self.get_logger().info(f"redesigned {law.name}: K = {np.array2string(self.K, precision=4)}")
+
+    def _set_guard(self, stroke_limit_m: float, stroke_taper: float) -> None:
+        """The stroke guard [m, -] on the command, the same on the estimate's."""
+        self.stroke_limit_m, self.stroke_taper = float(stroke_limit_m), float(stroke_taper)
+        if self.kf is not None:
+            self.kf.stroke_limit_m = self.stroke_limit_m
+            self.kf.stroke_taper = self.stroke_taper
 
     # -------------------------------------------------------------- control
     def _usable(self, msg: JointStateView) -> bool:

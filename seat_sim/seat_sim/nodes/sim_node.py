@@ -251,10 +251,12 @@ class SimNode(ManagedNode):
     # ---------------------------------------------------------------- lifecycle
     def activate_node(self) -> None:
         self.actuator_on = True
-        if not self._thread.is_alive():
-            if self._thread.ident is not None:     # a drive ended by cleanup: a new one
-                self._thread = threading.Thread(target=self._loop, name="seat_sim_loop",
-                                                daemon=True)
+        if self._ending:                           # a drive ended by cleanup: a new one
+            self._join_drive()
+            self._ending = False
+            self._thread = threading.Thread(target=self._loop, name="seat_sim_loop",
+                                            daemon=True)
+        if not self._thread.is_alive() and self._thread.ident is None:
             self._running = True
             self._thread.start()
 
@@ -266,11 +268,17 @@ class SimNode(ManagedNode):
         self._end_drive()
 
     def _end_drive(self) -> None:
+        """End the drive but not the node (cleanup): ``_ending`` stays set until the next
+        activate starts a new drive, so a loop still flushing when the join gives up cannot
+        end the process either (``_finish``)."""
         self._ending = True
         self._running = False
+        self._join_drive()
+
+    def _join_drive(self) -> None:
+        # the loop's end is bounded: its last flush waits at most 10 s (flush_publishers)
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
-            self._thread.join(timeout=5.0)
-        self._ending = False
+            self._thread.join(timeout=15.0)
 
     def _wait_for_graph(self) -> bool:
         deadline = time.monotonic() + self.cfg["wait_for_graph_s"]
