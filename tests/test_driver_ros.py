@@ -382,3 +382,69 @@ def test_bad_driver_parameters_are_one_line_errors(procs, args, match):
     assert p.wait(timeout=60) == 2
     err = p.stderr.read().strip().splitlines()
     assert len(err) == 1 and err[0].startswith("ERROR:") and match in err[0], err
+
+
+def test_the_managed_driver_moves_the_seat_only_while_active(tmp_path, procs):
+    """``seat_driver`` with ``autostart: false`` (as ``seatstack run --plant driver`` starts
+    it): unconfigured and configured, the device is found but not stepped (it waits for
+    HOST_READY); active, the controller's commands apply; inactive, the driver's record says
+    ``inactive`` and the device applies u = 0 (at the latest after its watchdog's 10
+    samples, whatever the link's delay); cleanup closes the link, and a new configure and
+    activate drive the seat again. Each assertion is on a node's state or on the record."""
+    from lifecycle_client import AppliedRecord, transition
+    from seat_common.interfaces import APPLIED_FRESH, APPLIED_INACTIVE
+    from seatstack.commands._graph_client import client
+    emu = procs.python("-m", "seat_hardware.emulator", "--port", "0", "--rate-hz",
+                       str(RATE_HZ), "--watchdog-ms", str(TIMEOUT_S * 1e3), "--road-class",
+                       "C", "--seed", "1", "--speed", "60", "--wait-host-s", "600",
+                       stdout=_log(tmp_path, "emulator"), stderr=subprocess.STDOUT)
+    port = int(_wait_for(tmp_path / "emulator.log", r"listening on udp 127\.0\.0\.1:(\d+)",
+                         emu).group(1))
+    driver = {"port": port, "rate_hz": RATE_HZ, "command_timeout_s": TIMEOUT_S,
+              "link_timeout_s": 0.2, "autostart": False, "min_subscribers": 0}
+    pf = _params(tmp_path, driver, {"controller": "lqr", "state_timeout_s": TIMEOUT_S},
+                 ["/seat/applied:geometry_msgs/msg/Vector3Stamped"])
+    common = ["--ros-args", "--params-file", str(pf)]
+    drv_log, emu_log = tmp_path / "driver.log", tmp_path / "emulator.log"
+    for name, mod in (("controller", "seat_control.nodes.controller_node"),
+                      ("driver", "seat_hardware.nodes.driver_node")):
+        procs.python("-m", mod, *common, stdout=_log(tmp_path, name), stderr=subprocess.STDOUT)
+    rec = AppliedRecord()
+    try:
+        with client() as svc:
+            rec.svc = svc
+            _wait_for(drv_log, r"lifecycle: unconfigured; waiting for configure", emu)
+            assert transition(rec, "seat_driver", "configure") == "unconfigured -> inactive"
+            _wait_for(drv_log, r"actuator controller found", emu)
+            assert "stepping" not in emu_log.read_text(), "the device stepped while inactive"
+            assert rec.array().size == 0
+            assert transition(rec, "seat_driver", "activate") == "inactive -> active"
+            rec.wait_for(lambda a: int((a[:, 1] == APPLIED_FRESH).sum()) >= 50, 120,
+                         "50 fresh commands applied")
+
+            assert transition(rec, "seat_driver", "deactivate") == "active -> inactive"
+            a = rec.wait_for(lambda a: int((a[:, 1] == APPLIED_INACTIVE).sum()) >= 50, 120,
+                             "50 inactive steps")
+            first = a[a[:, 1] == APPLIED_INACTIVE, 0].min()
+            late = a[:, 0] >= first + 10 * DT_NS      # past the device's watchdog
+            assert (a[late, 1] == APPLIED_INACTIVE).all(), np.unique(a[late, 1])
+            assert (a[late, 2] == 0.0).all()
+            assert not (a[a[:, 0] < first, 1] == APPLIED_INACTIVE).any()
+
+            assert transition(rec, "seat_driver", "activate") == "inactive -> active"
+            n0 = len(rec.array())
+            rec.wait_for(lambda a: int((a[n0:, 1] == APPLIED_FRESH).sum()) >= 20, 120,
+                         "fresh commands after re-activation")
+
+            assert transition(rec, "seat_driver", "deactivate") == "active -> inactive"
+            assert transition(rec, "seat_driver", "cleanup") == "inactive -> unconfigured"
+            _wait_for(drv_log, r"link closed by cleanup", emu)
+            assert transition(rec, "seat_driver", "configure") == "unconfigured -> inactive"
+            assert transition(rec, "seat_driver", "activate") == "inactive -> active"
+            n0 = len(rec.array())
+            rec.wait_for(lambda a: int((a[n0:, 1] == APPLIED_FRESH).sum()) >= 20, 120,
+                         "fresh commands over the link opened again")
+            assert emu.poll() is None and procs.procs[-1].poll() is None
+            assert transition(rec, "seat_driver", "shutdown") == "active -> finalized"
+    finally:
+        rec.close()

@@ -36,19 +36,20 @@ import time
 
 import numpy as np
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 
 from seat_hardware.protocol import (CMD_PASSIVE, Command, CommandMode, Fault, Flag,
                                         FrameType, SequenceTracker, SeqEvent, Status, pack)
-from seat_hardware.transport import (DEFAULT_PORT, SerialTransport, TransportError,
-                                         UdpTransport)
-from seat_common.interfaces import (APPLIED_FRESH, APPLIED_HELD, APPLIED_PASSIVE,
+from seat_hardware.transport import (DEFAULT_PORT, LinkStats, SerialTransport,
+                                     TransportError, UdpTransport)
+from seat_common.interfaces import (APPLIED_FRESH, APPLIED_HELD, APPLIED_INACTIVE,
+                                 APPLIED_PASSIVE,
                                  CLOCK_QOS, CMD_NOTICE_PASSIVE, COMMAND_TIMEOUT_S, CONTROL_SUB,
                                  FRAME_BODY, FRAME_SEAT, RECORDED_PUB, STATE_JOINTS, TOPICS)
 from seat_sim.device import CommandRules, sample_of_stamp
 from seat_sim.params import TABLE1
+from seat_common.lifecycle import LIFECYCLE_PARAMS, ManagedNode
 from seat_common.paramspec import RT_PARAMS, ParamSpec
 
 from seat_common.node import (ERROR, LOCKSTEP_FLUSH_STEPS, OK, WARN, Diagnostics,
@@ -114,7 +115,7 @@ DRIVER_PARAMS = (
     ParamSpec("publish_raw", False,
               "also publish the measured stroke (seat/stroke) when the device sends its plant "
               "state (without it, seat/stroke is published exactly when it does not)"),
-) + RT_PARAMS
+) + RT_PARAMS + LIFECYCLE_PARAMS
 
 _LAT_RING = 1 << 14
 _HEARTBEAT_S = 0.1
@@ -125,14 +126,20 @@ _NAN3 = [math.nan, math.nan, math.nan]
 _OK_FRAME, _BAD_FRAME, _LOST_FRAME, _LATE_FRAME = 0, 1, 2, 3
 
 
-class DriverNode(Node):
-    """The ``seat_driver`` node (see the module docstring and docs/hardware.md).
+class DriverNode(ManagedNode):
+    """The ``seat_driver`` node (see the module docstring and docs/hardware.md), a managed
+    node: ``configure`` opens the link and finds the device (no HOST_READY yet); ``activate``
+    says HOST_READY once the graph is complete (the device starts, or resumes, taking this
+    host's commands); ``deactivate`` commands passive (u = 0) from the next sample on, with
+    every later step recorded ``inactive``; ``cleanup`` commands passive, withdraws
+    HOST_READY and closes the link. With ``autostart`` (the default for a node started by
+    hand) the link opens at construction, so a link that cannot be opened is a start-up error.
 
     Raises
     ------
     StartupError
-        A bad parameter, or a link that cannot be opened (one line, before anything is
-        published; ``run_node`` prints it as ``ERROR:`` and exits 2).
+        A bad parameter, or (autostart) a link that cannot be opened (one line, before
+        anything is published; ``run_node`` prints it as ``ERROR:`` and exits 2).
     """
 
     def __init__(self) -> None:
@@ -150,14 +157,9 @@ class DriverNode(Node):
         self.dt_ns = int(round(1e9 * self.dt_s))
         self.timeout_steps = max(1, int(round(cfg["command_timeout_s"] / self.dt_s)))
         self.max_steps = int(round(cfg["duration_s"] / self.dt_s)) if cfg["duration_s"] else 0
-        try:
-            if cfg["transport"] == "udp":
-                local = "127.0.0.1" if cfg["host"] in ("127.0.0.1", "localhost") else ""
-                self.link = UdpTransport((local, cfg["local_port"]), (cfg["host"], cfg["port"]))
-            else:
-                self.link = SerialTransport(cfg["device"], baud=cfg["baud"])
-        except TransportError as exc:
-            raise StartupError(f"seat_driver: {exc}") from None
+        self.link = None
+        if cfg["autostart"]:
+            self._open_link()
 
         self.pub_imu = self.create_publisher(Imu, TOPICS.imu, qos_profile(RECORDED_PUB))
         self.pub_state = self.create_publisher(JointState, TOPICS.state, qos_profile(RECORDED_PUB))
@@ -189,7 +191,6 @@ class DriverNode(Node):
         self.tyre_msg = WrenchStamped()
         self.tyre_msg.header.frame_id = "wheel"
 
-        self.seq = SequenceTracker()
         self._tx_seq = 0
         self._tx_lock = threading.Lock()
         W = cfg["link_window_frames"]
@@ -198,19 +199,12 @@ class DriverNode(Node):
         self._win_bad = 0
         self.fault_on = max(1, int(math.ceil(cfg["link_error_limit"] * W)))
         self.fault_off = self.fault_on // 2
-        self._errors_seen = 0
-
-        self._stamp0_ns = 0
-        self._k = -1              # newest published sample
         # the device rules' command acceptance (seat_sim.device): the newest accepted ROS
         # command answers sample rules.j; the device itself arbitrates what it applies
         self.rules = CommandRules(self.timeout_steps, window=_LAT_RING)
         self._pub_wall = np.zeros(_LAT_RING, dtype=np.int64)
         self.latency = LatencyRing(_LAT_RING)
-        self.dev: Status | None = None
-        self.dev_flags = 0
-        self.dev_faults = 0
-        self._faults_reported = 0
+        self._reset_link_state()
         self.c = dict(published=0, measurements=0, stale_samples=0, sample_gaps=0,
                       device_restarts=0, unexpected_frames=0, cmd_received=0,
                       cmd_frame=0, cmd_sent=0,
@@ -218,6 +212,51 @@ class DriverNode(Node):
                       stale_events=0, link_fault_events=0, link_lost_events=0,
                       hw_watchdog_events=0, hw_fault_events=0, lost_contact_steps=0,
                       lockstep_flush_timeouts=0)
+        self.c["cmd_inactive"] = 0
+        self.exit_code = 0
+        self.finished = False
+        self._done = False
+        self._running = True          # the node's life (on_exit ends it)
+        self._link_up = False         # the link's threads run (configure .. cleanup)
+        self._ending = False          # a cleanup is closing the link: the node stays up
+        self.active = False           # lifecycle: HOST_READY and commands only while active
+        self._active_since = 0.0      # monotonic time of the activation [s]
+        self._closed = False
+        self.create_timer(1.0, self._publish_diagnostics)
+        self._rx = self._tx = None
+        self.get_logger().info(
+            f"driver for {self._link_name()}: dt={self.dt_s * 1e3:g} ms, command timeout "
+            f"{self.timeout_steps} samples, link timeout {cfg['link_timeout_s'] * 1e3:g} ms, "
+            f"force limit {cfg['force_limit_n']:g} N")
+
+    # ------------------------------------------------------------------ lifecycle
+    def _link_name(self) -> str:
+        cfg = self.cfg
+        return (self.link.describe() if self.link is not None else
+                f"udp {cfg['host']}:{cfg['port']}" if cfg["transport"] == "udp"
+                else f"serial {cfg['device']}")
+
+    def _open_link(self) -> None:
+        cfg = self.cfg
+        try:
+            if cfg["transport"] == "udp":
+                local = "127.0.0.1" if cfg["host"] in ("127.0.0.1", "localhost") else ""
+                self.link = UdpTransport((local, cfg["local_port"]), (cfg["host"], cfg["port"]))
+            else:
+                self.link = SerialTransport(cfg["device"], baud=cfg["baud"])
+        except TransportError as exc:
+            raise StartupError(f"seat_driver: {exc}") from None
+
+    def _reset_link_state(self) -> None:
+        """What this host knows of the device and of the drive: nothing (a new link)."""
+        self.seq = SequenceTracker()
+        self._errors_seen = 0
+        self._stamp0_ns = 0
+        self._k = -1              # newest published sample
+        self.dev: Status | None = None
+        self.dev_flags = 0
+        self.dev_faults = 0
+        self._faults_reported = 0
         self.ready = False
         self.stale = False
         self.link_lost = False
@@ -225,18 +264,43 @@ class DriverNode(Node):
         self.hw_watchdog = False
         self.last_meas = 0.0
         self._next_passive = 0.0
-        self.exit_code = 0
-        self.finished = False
-        self._done = False
-        self._running = True
-        self._closed = False
-        self.create_timer(1.0, self._publish_diagnostics)
+
+    def on_spin_start(self) -> None:
+        self.autostart()
+
+    def configure_node(self) -> None:
+        """Open the link (refused, with the reason, if it cannot be opened) and start its
+        threads: they find the device, which waits for HOST_READY."""
+        if self.link is None:
+            self._open_link()
+        self._ending = False
+        self._link_up = True
         self._rx = threading.Thread(target=self._rx_loop, name="seat_driver_rx", daemon=True)
         self._tx = threading.Thread(target=self._tx_loop, name="seat_driver_tx", daemon=True)
-        self.get_logger().info(
-            f"driver on {self.link.describe()}: dt={self.dt_s * 1e3:g} ms, command timeout "
-            f"{self.timeout_steps} samples, link timeout {cfg['link_timeout_s'] * 1e3:g} ms, "
-            f"force limit {cfg['force_limit_n']:g} N")
+        self._rx.start()
+        self._tx.start()
+
+    def activate_node(self) -> None:
+        self._active_since = time.monotonic()
+        self.active = True
+
+    def deactivate_node(self) -> None:
+        self.active = False           # from here on every sample is answered passive
+        if self._k >= 0:
+            self._send_passive(self._k)
+
+    def cleanup_node(self) -> None:
+        """Command passive, withdraw HOST_READY, close the link (the node stays up)."""
+        self._ending = True
+        self._link_up = False
+        for t in (self._rx, self._tx):
+            if t is not None and t.is_alive() and threading.current_thread() is not t:
+                t.join(timeout=15.0)     # the rx thread's last flush waits at most 10 s
+        self._go_passive()
+        if self.link is not None:
+            self.link.close()
+            self.link = None
+        self._reset_link_state()
 
     # ------------------------------------------------------------------ link out
     def _send(self, payload) -> bool:
@@ -274,10 +338,6 @@ class DriverNode(Node):
                 f"{w.count(_LATE_FRAME)} reordered of the last {len(w)} frames")
 
     # ------------------------------------------------------------------ rx thread
-    def on_spin_start(self) -> None:
-        self._rx.start()
-        self._tx.start()
-
     def _rx_loop(self) -> None:
         try:
             self._rx_run()
@@ -296,7 +356,7 @@ class DriverNode(Node):
             return
         if cfg["freeze_gc"]:
             freeze_gc()
-        while self._running and not self._done:
+        while self._running and self._link_up and not self._done:
             self._receive(0.005)
             self._check_link(time.monotonic())
         self._finish()
@@ -333,15 +393,19 @@ class DriverNode(Node):
             and self.pub_imu.get_subscription_count() >= n
 
     def _handshake(self) -> bool:
-        """Find the device (its status frames answer our heartbeats), wait for the graph,
-        then say HOST_READY; True once the first measurement is published."""
-        limit = time.monotonic() + self.cfg["wait_for_graph_s"]
+        """Find the device (its status frames answer our heartbeats), wait for the
+        activation and the graph, then say HOST_READY; True once the first measurement is
+        published. ``wait_for_graph_s`` counts from the activation."""
         settle = None
-        while self._running and not self._done:
+        while self._running and self._link_up and not self._done:
             self._receive(0.02)
             if self._k >= 0:
                 return True
             now = time.monotonic()
+            if not self.active:
+                settle = None
+                continue
+            limit = self._active_since + self.cfg["wait_for_graph_s"]
             if self.dev is not None and not self.ready and self._graph_ready():
                 if settle is None:
                     settle = now + 0.2   # let the last discovery handshakes settle
@@ -433,7 +497,9 @@ class DriverNode(Node):
         self._device_flags(m.flags, m.faults)
         if m.flags & Flag.LOST_CONTACT:
             c["lost_contact_steps"] += 1
-        if self.rules.age(k) >= self.timeout_steps:
+        if not self.active:
+            self._send_passive(k)        # deactivated: u = 0 at the device's next step
+        elif self.rules.age(k) >= self.timeout_steps:
             if not self.stale:
                 self.stale = True
                 c["stale_events"] += 1
@@ -470,7 +536,9 @@ class DriverNode(Node):
         msg.header.stamp.sec = sec
         msg.header.stamp.nanosec = nsec
         ref = self.rules.j
-        if m.flags & (Flag.WATCHDOG | Flag.COMMANDED_PASSIVE) or not m.flags & Flag.ACTIVE:
+        if not self.active:
+            why = APPLIED_INACTIVE
+        elif m.flags & (Flag.WATCHDOG | Flag.COMMANDED_PASSIVE) or not m.flags & Flag.ACTIVE:
             why = APPLIED_PASSIVE
         elif ref >= j:
             why = APPLIED_FRESH
@@ -568,7 +636,7 @@ class DriverNode(Node):
         waiter = SubscriptionWaiter(self, [self.cmd_sub])
         take = self.cmd_sub.take
         next_hb = 0.0
-        while self._running and self.context.ok():
+        while self._running and self._link_up and self.context.ok():
             if waiter.wait(0.01):
                 best = None
                 while True:
@@ -603,6 +671,9 @@ class DriverNode(Node):
         return j, self.rules.u
 
     def _forward(self, j: int, u: float) -> None:
+        if not self.active:
+            self.c["cmd_inactive"] += 1     # deactivated: the rx thread commands passive
+            return
         if self.link_fault or self.link_lost or self._done:
             self.c["cmd_withheld"] += 1     # the rx thread commands passive meanwhile
             return
@@ -621,7 +692,8 @@ class DriverNode(Node):
     # ------------------------------------------------------------------ diagnostics
     def _values(self, latency: bool = False) -> dict:
         """Counters for /diagnostics (``latency``: add the percentiles; sorts 16k values)."""
-        st = self.link.stats
+        link = self.link
+        st = link.stats if link is not None else LinkStats()
         q = self.seq
         v = dict(self.c)
         rc = self.rules.counters
@@ -632,7 +704,7 @@ class DriverNode(Node):
                  garbage_bytes=st.garbage_bytes, send_errors=st.send_errors,
                  recv_errors=st.recv_errors, seq_lost=q.lost, seq_reordered=q.reordered,
                  seq_duplicates=q.duplicates, seq_resyncs=q.resyncs,
-                 link_window_bad=self._win_bad, link=self.link.describe(),
+                 link_window_bad=self._win_bad, link=self._link_name(),
                  last_link_error=st.last_error or "none")
         d = self.dev
         if d is not None:
@@ -654,10 +726,15 @@ class DriverNode(Node):
         c = self.c
         v = self._values(latency=True)
         hard = self.dev_faults & ~int(Fault.OVERRUN)
+        v["lifecycle"] = self.lifecycle_state
         if self.exit_code:
             level, msg = ERROR, f"stopped with exit code {self.exit_code}"
+        elif self.link is None:
+            level, msg = WARN, f"lifecycle {self.lifecycle_state}: link closed"
+        elif not self.active and self._k >= 0:
+            level, msg = WARN, f"lifecycle {self.lifecycle_state}: commanding passive (u = 0)"
         elif self.link_lost:
-            level, msg = ERROR, (f"link lost: no measurement from {self.link.describe()}; "
+            level, msg = ERROR, (f"link lost: no measurement from {self._link_name()}; "
                                  "commanding passive (u = 0)")
         elif self.link_fault:
             level, msg = ERROR, f"link fault: {self._window_text()}; commanding passive (u = 0)"
@@ -670,7 +747,7 @@ class DriverNode(Node):
                                  "passive (u = 0)")
         elif self._k < 0:
             level, msg = WARN, (f"waiting for the actuator controller on "
-                                f"{self.link.describe()}" if self.dev is None else
+                                f"{self._link_name()}" if self.dev is None else
                                 "waiting for the controller and subscribers")
         elif (v["crc_errors"] or v["seq_lost"] or v["seq_reordered"] or v["cmd_nan"]
               or v["cmd_foreign"] or c["cmd_frame"] or v["bad_frames"]):
@@ -681,7 +758,11 @@ class DriverNode(Node):
 
     # ------------------------------------------------------------------ shutdown
     def _finish(self) -> None:
-        self._running = False
+        """The rx thread's end: passive, the last samples flushed; the node ends too unless
+        a cleanup is closing the link."""
+        self._link_up = False
+        if not self._ending:
+            self._running = False
         self._go_passive()
         # the end of the drive must reach the recorder before this process exits
         flush_publishers(self._sample_pubs(), timeout_s=10.0)
@@ -689,11 +770,16 @@ class DriverNode(Node):
             self._publish_diagnostics()
         except Exception:
             pass
+        if self._ending:
+            self.get_logger().info("link closed by cleanup")
+            return
         mark_finished(self)    # run_node stops spinning and shuts down cleanly
 
     def _go_passive(self) -> None:
         """Tell the device to go passive and that this host is no longer ready."""
         self.ready = False
+        if self.link is None:
+            return
         try:
             self._send_passive(self._k)
             self._send_heartbeat()
@@ -703,7 +789,7 @@ class DriverNode(Node):
     def on_exit(self) -> None:
         self._running = False
         for t in (self._rx, self._tx):
-            if t.is_alive() and threading.current_thread() is not t:
+            if t is not None and t.is_alive() and threading.current_thread() is not t:
                 t.join(timeout=1.0)
         self._go_passive()
         try:
@@ -711,7 +797,8 @@ class DriverNode(Node):
         except Exception:
             pass
         self._closed = True
-        self.link.close()
+        if self.link is not None:
+            self.link.close()
         self.cmd_sub.destroy()
 
 

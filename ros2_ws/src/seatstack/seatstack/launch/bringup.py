@@ -19,7 +19,7 @@ from .processes import ProcessLauncher
 __all__ = ["bring_up", "MANAGED"]
 
 #: managed nodes of each plant kind, in activation order
-MANAGED = {"sim": ("lqr_controller", "seat_sim"), "driver": ("lqr_controller",)}
+MANAGED = {"sim": ("lqr_controller", "seat_sim"), "driver": ("lqr_controller", "seat_driver")}
 
 _CONFIGURE, _ACTIVATE = 1, 3
 
