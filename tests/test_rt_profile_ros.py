@@ -106,3 +106,41 @@ def test_the_graphs_fastdds_profile_loads_without_parser_errors(tmp_path, procs)
     text = log.read_text()
     assert "controller lqr: K =" in text, text[-2000:]
     assert "XMLPARSER" not in text and "Error parsing" not in text, text[-2000:]
+
+
+
+def test_the_readers_of_the_plant_run_their_middleware_under_sched_fifo(tmp_path, procs):
+    """The recorder and the comfort monitor read the plant's 1 kHz topics over shared
+    memory, whose port lock the plant's publish shares with their receive threads: in the
+    real-time profile those threads run under SCHED_FIFO, below the loop processes' (a
+    receive thread preempted while it holds the lock stalls the plant loop)."""
+    import time
+
+    from seatstack.launch.graph import ANCILLARY_MIDDLEWARE_PRIORITY
+    params = build_params(RunOptions(rt=True, duration_s=2.0))
+    params["recorder"]["ros__parameters"]["bag_dir"] = str(tmp_path / "bag")
+    params["comfort_monitor"]["ros__parameters"]["bag_dir"] = str(tmp_path / "comfort")
+    pf = write_params(params, tmp_path / "params.yaml")
+    nodes = {}
+    for name, module in (("comfort_monitor", "seat_control.nodes.comfort_monitor_node"),
+                         ("recorder", "seatstack.nodes.recorder_node")):
+        assert params[name]["ros__parameters"]["rt_middleware_priority"] == \
+            ANCILLARY_MIDDLEWARE_PRIORITY < params["seat_sim"]["ros__parameters"][
+                "rt_middleware_priority"]
+        nodes[name] = procs.python("-m", module, "--ros-args", "--params-file", str(pf))
+    permitted = _fifo_permitted()
+    for name, proc in nodes.items():
+        if not permitted:        # not root / no CAP_SYS_NICE: a warning, and the node runs
+            wait_line(proc, "not applied (SCHED_FIFO refused", 90)
+            assert proc.poll() is None
+            continue
+        deadline = time.monotonic() + 90
+        while True:              # the receive threads exist once the participant does
+            mw = {t: v for t, v in _threads(proc.pid).items() if v[0].startswith("dds.")}
+            if any(v[0].startswith("dds.shm") for v in mw.values()) and all(
+                    v[1] == SCHED_FIFO for v in mw.values()):
+                break
+            assert proc.poll() is None, proc.stderr.read()[-2000:]
+            assert time.monotonic() < deadline, (name, sorted(mw.values()))
+            time.sleep(0.2)
+        assert {v[1:] for v in mw.values()} == {(SCHED_FIFO, ANCILLARY_MIDDLEWARE_PRIORITY)}

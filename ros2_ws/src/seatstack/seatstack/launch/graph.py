@@ -107,6 +107,12 @@ class RunOptions:
 #: nice value of the nodes around the loop in the real-time profile (they must never take a
 #: core from it; they keep up with their work at any priority, their queues are deep)
 ANCILLARY_NICE = 10
+#: SCHED_FIFO priority of the middleware threads of the nodes that read the plant's 1 kHz
+#: topics (recorder, monitor), below the loop processes' (70): Fast DDS's shared-memory
+#: transport has the writer and the reader's receive thread share a port lock, so a receive
+#: thread preempted by ordinary threads while it holds it stalled the plant loop's publish
+#: (benchmarks/trace_misses.py; docs/performance.md, "Why the rest are missed")
+ANCILLARY_MIDDLEWARE_PRIORITY = 50
 
 
 def rt_profile(plant: str = "sim") -> dict[str, dict[str, object]]:
@@ -116,7 +122,8 @@ def rt_profile(plant: str = "sim") -> dict[str, dict[str, object]]:
     The plant's loop thread (SCHED_FIFO 80) and the controller's (79) share the last CPU; the
     middleware receive threads of both processes (70) and their executor threads (60) run
     under SCHED_FIFO too, unpinned; both lock their memory as it is touched (mlockall with
-    MCL_ONFAULT). The road and the comfort monitor run at nice +10. Where SCHED_FIFO is not
+    MCL_ONFAULT). The road and the comfort monitor run at nice +10; the middleware threads
+    of the recorder and the monitor under SCHED_FIFO 50. Where SCHED_FIFO is not
     permitted each node warns in one line and runs with normal scheduling. Measured in
     docs/performance.md.
     """
@@ -126,7 +133,11 @@ def rt_profile(plant: str = "sim") -> dict[str, dict[str, object]]:
     plant_node = "seat_driver" if plant == "driver" else "seat_sim"
     out: dict[str, dict[str, object]] = {plant_node: dict(rt_priority=80, **common),
                                          "lqr_controller": dict(rt_priority=79, **common),
-                                         "comfort_monitor": dict(nice=ANCILLARY_NICE)}
+                                         "comfort_monitor": dict(
+                                             nice=ANCILLARY_NICE,
+                                             rt_middleware_priority=ANCILLARY_MIDDLEWARE_PRIORITY),
+                                         "recorder": dict(
+                                             rt_middleware_priority=ANCILLARY_MIDDLEWARE_PRIORITY)}
     if plant == "sim":
         out["road_profile"] = dict(nice=ANCILLARY_NICE)
     return out

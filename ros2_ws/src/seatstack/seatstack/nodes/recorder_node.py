@@ -57,8 +57,8 @@ from seat_common.bag import BagWriter
 from seat_common.bag.msgdefs import normalize_type_name
 from seat_common.bag.qos import QosProfile as OfferedQos
 from seat_common.bag.qos import adapt_request_to_offers
-from seat_common.node import (ERROR, OK, WARN, Diagnostics, StartupError, declare_params,
-                              run_node)
+from seat_common.node import (ERROR, OK, WARN, Diagnostics, StartupError, apply_rt_params,
+                              declare_params, run_node)
 from seat_common.paramspec import ParamSpecError
 from seat_common.polling import hide_from_executor
 from seatstack.errors import BagError, LaunchError
@@ -275,6 +275,10 @@ class RecorderNode(Node):
         except ParamSpecError as exc:
             raise StartupError(str(exc)) from None
         self.cfg = cfg
+        # the real-time profile gives the recorder's middleware threads SCHED_FIFO (below the
+        # loop processes'): a receive thread preempted while it holds a shared-memory port
+        # stalls the plant's publish into that port (docs/performance.md)
+        apply_rt_params(self, cfg, thread=False)
         self._record_all = not self._requests
         try:
             self.bag = BagWriter(

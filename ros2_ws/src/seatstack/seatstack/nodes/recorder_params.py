@@ -13,7 +13,7 @@ from typing import Any, Iterable, Mapping
 
 from seat_common.bag.msgdefs import normalize_type_name
 from seat_common.bag.writer import MIN_SPLIT_SIZE_BYTES
-from seat_common.paramspec import ParamSpec, ParamSpecError
+from seat_common.paramspec import RT_PARAMS, ParamSpec, ParamSpecError
 from seatstack.errors import BagError, LaunchError
 
 __all__ = ["RECORDER_PARAMS", "ALL_TOPICS", "TopicRequest", "parse_topics", "check_params"]
@@ -34,7 +34,7 @@ RECORDER_PARAMS = (
               lo=0.0),
     ParamSpec("chunk_duration", 0.5, "longest span of data held in memory, the most a crash "
               "can lose", "s", lo=0.001),
-)
+) + RT_PARAMS
 
 
 @dataclass(frozen=True)
