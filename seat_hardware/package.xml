@@ -6,7 +6,6 @@
   <description>The real seat's side: binary frame protocol, UDP and serial links, an embedded-controller emulator, and the ROS driver node that replaces the simulator.</description>
   <maintainer email="seatstack@example.org">seatstack maintainers</maintainer>
   <license>Apache-2.0</license>
-  <exec_depend>rclpy</exec_depend>
   <exec_depend>seat_common</exec_depend>
   <exec_depend>seat_sim</exec_depend>
   <exec_depend>road_profile</exec_depend>

@@ -16,8 +16,10 @@ from seatstack.nodes.recorder_params import (ALL_TOPICS, RECORDER_PARAMS, TopicR
 def test_the_launcher_validates_with_the_specs_the_node_declares():
     recorder = next(n for n in NODES if n.name == "recorder")
     assert node_specs(recorder) is RECORDER_PARAMS
+    from seat_common.paramspec import RT_PARAMS
     assert [s.name for s in RECORDER_PARAMS] == ["bag_dir", "topics", "max_bag_size",
-                                                 "max_bag_duration", "chunk_duration"]
+                                                 "max_bag_duration", "chunk_duration"] + [
+        s.name for s in RT_PARAMS]
     for spec in RECORDER_PARAMS:                      # every default passes its own spec
         validate_value(spec, spec.default, "recorder")
     assert check_params({s.name: s.default for s in RECORDER_PARAMS}) == []
