@@ -99,7 +99,10 @@ def die_with_parent(sig: int = signal.SIGTERM) -> Callable[[], None] | None:
 #: participants still listen on every interface: a participant elsewhere that knows the
 #: address (ROS_STATIC_PEERS=<this host>) could discover, read and command the graph
 #: (tests/test_netns.py shows both). Used unless the user sets FASTRTPS/FASTDDS_DEFAULT_
-#: PROFILES_FILE.
+#: PROFILES_FILE. Under ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST rmw_fastrtps (Jazzy) also
+#: adds a shared-memory transport to a profile that has none (measured 2026-12-23: a UDP-only
+#: variant of this profile still got ``dds.shm`` threads), so no node of the graph can be
+#: kept off shared memory this way.
 #:
 #: Both: reliable writers send a heartbeat every 100 ms instead of Fast DDS's default 3 s. With
 #: 3 s, each reliable 1 kHz writer's heartbeat/ACKNACK round covered 3000 samples at once and
