@@ -27,6 +27,7 @@ if TYPE_CHECKING:
     from .exposure import (ACTION_A8_M_S2, ACTION_VDV_M_S175, LIMIT_A8_M_S2,
                            LIMIT_VDV_M_S175, a8, a8_status, vdv_exposure, vdv_status)
     from .metrics import ComfortMetrics, evaluate, running_rms, weighted_acceleration
+    from .grid import MAX_FILL_SAMPLES, GapFiller, fill_gaps
     from .stream import StreamingComfort
     from .weighting import (MIN_FS_HZ, AnalogSection, WkDesign, analog_sections, design_wk,
                             wk_magnitude_analog, wk_sos)
@@ -42,6 +43,7 @@ _LAZY = {
     **dict.fromkeys(("ComfortMetrics", "evaluate", "running_rms", "weighted_acceleration"),
                     "metrics"),
     **dict.fromkeys(("StreamingComfort",), "stream"),
+    **dict.fromkeys(("fill_gaps", "GapFiller", "MAX_FILL_SAMPLES"), "grid"),
     **dict.fromkeys(("MIN_FS_HZ", "AnalogSection", "WkDesign", "analog_sections",
                      "design_wk", "wk_magnitude_analog", "wk_sos"), "weighting"),
 }
@@ -57,6 +59,6 @@ __all__ = [
     "ComfortMetrics", "evaluate", "weighted_acceleration", "running_rms",
     "a8", "vdv_exposure", "a8_status", "vdv_status",
     "ACTION_A8_M_S2", "LIMIT_A8_M_S2", "ACTION_VDV_M_S175", "LIMIT_VDV_M_S175",
-    "StreamingComfort",
+    "StreamingComfort", "fill_gaps", "GapFiller", "MAX_FILL_SAMPLES",
     "AccelLog", "read_accel_csv",
 ]

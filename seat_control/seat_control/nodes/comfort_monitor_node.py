@@ -28,7 +28,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64
 
-from seat_control.comfort import StreamingComfort
+from seat_control.comfort import GapFiller, StreamingComfort
 from seat_common.interfaces import FRAME_SEAT, RECORDED_PUB, RECORDED_SUB, RECORDED_TOPICS, TOPICS
 from seat_common.node import (OK, WARN, Diagnostics, StartupError, apply_rt_params,
                                    declare_params, qos_profile, run_node)
@@ -239,6 +239,7 @@ class ComfortMonitorNode(Node):
             raise StartupError(f"comfort_monitor: {exc}") from None
         self.g = cfg["gravity_m_s2"] if cfg["remove_gravity"] else 0.0
         self.dt_ns = int(round(1e9 / cfg["fs_hz"]))
+        self.gaps = GapFiller()          # samples the plant skipped, interpolated
         q = qos_profile(RECORDED_PUB)
         self.pub_aw = self.create_publisher(Float64, TOPICS.aw, q)
         self.pubs = {name: self.create_publisher(Float64, getattr(TOPICS, name), q)
@@ -254,7 +255,7 @@ class ComfortMonitorNode(Node):
         self.last_stamp_ns = -1
         self.counters = dict(samples=0, dropped_nonfinite=0, dropped_frame=0,
                              dropped_backwards=0, dropped_future=0, dropped_malformed=0,
-                             gaps=0)
+                             gaps=0, samples_filled=0)
         # one timer for input, metrics and diagnostics: each timer is an executor wake-up,
         # whose Python overhead (0.5-1 ms here) is a large part of this node's CPU
         period_s = min(_DRAIN_S, 1.0 / cfg["publish_rate_hz"])
@@ -324,8 +325,12 @@ class ComfortMonitorNode(Node):
             c[k] += v
         if keep.size == 0:
             return
-        aw = self.sc.push_block(a[keep] - self.g)
-        c["samples"] += int(aw.size)
+        # samples the plant skipped (an overrun's bounded catch-up) are interpolated, so the
+        # Wk filter runs on a uniform time base (seat_control.comfort.grid)
+        sample = (t[keep] + self.dt_ns // 2) // self.dt_ns
+        aw = self.sc.push_block(self.gaps.push(sample, a[keep] - self.g))
+        c["samples"] += int(keep.size)
+        c["samples_filled"] = self.gaps.filled     # (aw: the samples and the filled ones)
         if self.cfg["publish_weighted"]:
             msg = self.aw_msg
             for v in aw.tolist():

@@ -27,14 +27,12 @@ def uniform_accel(d, dt_s: float = 1e-3) -> tuple[np.ndarray, int]:
     """Seat acceleration without gravity on the uniform 1 kHz grid of the stamps [m/s^2].
 
     Samples the plant skipped on an overrun (their stamps are missing) are filled by linear
-    interpolation, so the Wk filter sees a uniform record; returns (accel, n_missing).
+    interpolation (:func:`seat_control.comfort.fill_gaps`), so the Wk filter sees a uniform
+    record; returns (accel, n_filled).
     """
-    t = np.round(d.imu_t / dt_s).astype(np.int64)
-    a = d.accel - GRAVITY_M_S2
-    if len(t) < 2:
-        return a, 0
-    k = np.arange(t[-1] + 1)
-    return np.interp(k, t, a), int(len(k) - len(t))
+    from seat_control.comfort import fill_gaps
+    k = np.round(d.imu_t / dt_s).astype(np.int64)
+    return fill_gaps(k, d.accel - GRAVITY_M_S2)
 
 
 def summarize_run(run_dir: Path, opt=None, offline: bool = True, estimator: str = "none",

@@ -245,11 +245,13 @@ def comfort_result(d: RunData, *, gravity_m_s2: float = GRAVITY_M_S2,
     a_grid = a
     k = np.rint((stamps - stamps[0]) * fs * 1e-9).astype(np.int64)
     if k.size and k[-1] + 1 > k.size:
-        a_grid = np.interp(np.arange(k[-1] + 1), k, a)
+        from seat_control.comfort import fill_gaps
+        a_grid, n_filled = fill_gaps(k, a)
         gapfilled = evaluate(a_grid, fs, exposure_h=exposure_h).aw_rms
         notes.append(f"{k[-1] + 1 - k.size} accelerometer samples are missing (gaps in the "
-                     f"stamps); the metrics use the {k.size} recorded samples as contiguous, "
-                     f"as the live monitor does; with the gaps interpolated a_w RMS is "
+                     f"stamps; {n_filled} of them in gaps of up to 1 s, interpolated); the "
+                     f"metrics use the {k.size} recorded samples as contiguous; with the gaps "
+                     f"interpolated, as the live monitor does, a_w RMS is "
                      f"{gapfilled:.4f} m/s^2")
     live = _monitor_values(d)
     rel = {}
