@@ -330,7 +330,7 @@ class ComfortMonitorNode(Node):
         sample = (t[keep] + self.dt_ns // 2) // self.dt_ns
         aw = self.sc.push_block(self.gaps.push(sample, a[keep] - self.g))
         c["samples"] += int(keep.size)
-        c["samples_filled"] = self.gaps.filled     # (aw: the samples and the filled ones)
+        c["samples_filled"] = self.gaps.filled     # aw covers the samples and these
         if self.cfg["publish_weighted"]:
             msg = self.aw_msg
             for v in aw.tolist():

@@ -183,13 +183,10 @@ class ControllerNode(ManagedNode):
                 cfg[name] = _plain(self.get_parameter(name).value)
             except ParameterUninitializedException:   # declared without a value (K = [])
                 continue
-        law = self._design(cfg)                       # StartupError: configure refused
-        try:
-            self._install(cfg, law)
-        except ValueError as exc:
-            raise StartupError(f"lqr_controller: {exc}") from None
+        # a ValueError (StartupError is one) refuses the transition, with its reason logged
+        self._install(cfg, self._design(cfg))
         self._set_guard(cfg["stroke_limit_m"], cfg["stroke_taper"])
-        self.get_logger().info(f"configured {law.name}: K = "
+        self.get_logger().info(f"configured {self.law.name}: K = "
                                f"{np.array2string(self.K, precision=4)}")
 
     def activate_node(self) -> None:
@@ -404,13 +401,8 @@ class ControllerNode(ManagedNode):
 
     def _redesign(self, cfg):
         try:
-            law = self._design(cfg)
-        except StartupError as exc:
-            self.counters["redesign_failures"] += 1
-            self.get_logger().error(f"redesign refused, keeping the old gain: {exc}")
-            return
-        try:
-            self._install(cfg, law)
+            law = self._design(cfg)            # StartupError (a ValueError)
+            self._install(cfg, law)            # ValueError: the filter refuses the gain
         except ValueError as exc:
             self.counters["redesign_failures"] += 1
             self.get_logger().error(f"redesign refused, keeping the old gain: {exc}")

@@ -211,8 +211,7 @@ class DriverNode(ManagedNode):
                       cmd_withheld=0, force_limited=0, passive_sent=0, heartbeats=0,
                       stale_events=0, link_fault_events=0, link_lost_events=0,
                       hw_watchdog_events=0, hw_fault_events=0, lost_contact_steps=0,
-                      lockstep_flush_timeouts=0)
-        self.c["cmd_inactive"] = 0
+                      lockstep_flush_timeouts=0, cmd_inactive=0)
         self.exit_code = 0
         self.finished = False
         self._done = False
