@@ -8,6 +8,7 @@ import json
 import math
 
 from ..errors import SeatstackError
+from ._controllers import ControllerOption
 
 __all__ = ["add_parser", "run"]
 
@@ -31,10 +32,11 @@ def add_parser(p) -> None:
                    help="also run our graph with the Foxglove bridge and a viewer process "
                         "subscribed to every channel, and print the two side by side "
                         "(docs/performance.md, 'The live view')")
-    p.add_argument("--controller", default="lqr",
-                   help="also run our graph with this controller (e.g. mpc, pid) and print it "
-                        "beside the LQR run of the same bench, with the MPC's solve times "
-                        "(docs/performance.md, 'The MPC in the loop') [lqr: only the LQR]")
+    p.add_argument("--controller", default="lqr", metavar="NAME", action=ControllerOption,
+                   help_text="also run our graph with this controller ({names}) and print it "
+                             "beside the LQR run of the same bench, with the MPC's solve "
+                             "times (docs/performance.md, 'The MPC in the loop') [lqr: only "
+                             "the LQR]")
     p.add_argument("--quiet", action="store_true", help="no status display")
     p.add_argument("--domain-id", type=int, default=None)
 

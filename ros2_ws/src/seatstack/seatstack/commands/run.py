@@ -20,6 +20,7 @@ from ..launch.graph import (BRIDGE_NODE, RunOptions, build_params, emulator_args
                             write_params)
 from ..launch.processes import ProcessLauncher, graph_env
 from ..nodes.recorder_params import DEFAULT_STORAGE_PRESET
+from ._controllers import ControllerOption
 
 __all__ = ["add_parser", "run", "prepare_run_dir", "launch_graph"]
 
@@ -36,7 +37,8 @@ def add_parser(p) -> None:
                    "hump:circular:h=0.075,l=3.7@100, hump:flat-top:h=0.075,l=6,p=2.5@150, "
                    "pothole:d=0.05,l=0.6@120, step:h=0.03@300 (m; docs/road.md)")
     p.add_argument("--speed", type=float, default=100.0, help="bus speed in km/h [100]")
-    p.add_argument("--controller", default="lqr", help="lqr | lqr-paper | skyhook | passive [lqr]")
+    p.add_argument("--controller", default="lqr", metavar="NAME", action=ControllerOption,
+                   help_text="the control law, {names} [lqr]", describe=True)
     g = p.add_mutually_exclusive_group()
     g.add_argument("--duration", type=float, default=None, help="drive time in s [20]")
     g.add_argument("--distance", type=float, default=None, help="drive distance in m")

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from ..parallel import add_backend_args
+from ._controllers import ControllerOption
 
 __all__ = ["add_parser", "run"]
 
@@ -31,13 +32,14 @@ def add_parser(p) -> None:
     p.add_argument("--distance", type=float, default=250.0, help="road length per run in m [250]")
     p.add_argument("--seeds", default=None,
                    help="road seeds: '0', '0,1,2' or '0-9'; several give mean and spread [0]")
-    p.add_argument("--controller", default="lqr",
-                   help="active controller: lqr | lqr-paper | mpc | pid | skyhook [lqr]")
-    p.add_argument("--compare", default=None, metavar="CONTROLLERS",
-                   help="instead of the paper's study: compare these controllers (e.g. "
-                        "passive,skyhook,pid,lqr,mpc,lqg) on the 14 random-road scenarios and "
-                        "on humps, new and worn seat; writes compare.md/.csv/.json and "
-                        "figures (docs/controllers.md)")
+    p.add_argument("--controller", default="lqr", metavar="NAME", action=ControllerOption,
+                   help_text="the active controller, driven beside the passive seat, {names} "
+                             "[lqr]", exclude=("passive",), describe=True)
+    p.add_argument("--compare", default=None, metavar="CONTROLLERS", action=ControllerOption,
+                   help_text="instead of the paper's study: compare these controllers, comma "
+                             "separated, each {names} (e.g. passive,skyhook,pid,lqr,mpc,lqg), "
+                             "on the 14 random-road scenarios and on humps, new and worn seat; "
+                             "writes compare.md/.csv/.json and figures (docs/controllers.md)")
     mc = p.add_argument_group(
         "Monte Carlo", "--monte-carlo N draws N scenarios (road class, speed, driver mass, seat "
         "wear, road seed) and drives each under every controller; the ranges default to the "
@@ -48,9 +50,9 @@ def add_parser(p) -> None:
     mc.add_argument("--seed", type=int, default=None, metavar="S",
                     help="seed of the draw [0]; the same seed gives the same scenarios on "
                          "any backend")
-    mc.add_argument("--controllers", default=None, metavar="LIST",
-                    help="controllers, comma separated, of lqr, lqr-paper, mpc, pid, "
-                         "skyhook, passive, lqg [passive,skyhook,pid,lqr]")
+    mc.add_argument("--controllers", default=None, metavar="LIST", action=ControllerOption,
+                    help_text="controllers, comma separated, each {names} "
+                              "[passive,skyhook,pid,lqr]")
     mc.add_argument("--duration", type=float, default=None, metavar="S",
                     help="drive each scenario this long in s instead of --distance")
     mc.add_argument("--mc-mass", default=None, metavar="LO:HI",

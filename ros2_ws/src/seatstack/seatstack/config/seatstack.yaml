@@ -34,7 +34,7 @@ seat_sim:
 
 lqr_controller:
   ros__parameters:
-    controller: "lqr"                # lqr | lqr-paper | skyhook | passive
+    controller: "lqr"                # lqr | lqr-paper | mpc | pid | skyhook | lqg | passive
     y_max: [0.05, 0.5, 5.0]          # m, m/s, m/s^2 (Bryson, eq. 18)
     alpha: [0.4243, 0.4243, 0.8]     # eq. (20)
     delta: 1.0                       # eq. (21)

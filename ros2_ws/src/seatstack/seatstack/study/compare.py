@@ -46,8 +46,8 @@ __all__ = ["COMPARE_CONTROLLERS", "COMPARE_KEYS", "CompareScenario", "compare_sc
            "run_compare", "write_compare", "parse_controllers", "HUMP_HEIGHTS_M",
            "HUMP_SPEEDS_KMH", "WORN_FACTOR"]
 
-#: Controllers ``--compare`` accepts: the engine's, and the LQG with its filter.
-COMPARE_CONTROLLERS = tuple(c for c in CONTROLLERS if c != "lqr-paper") + ("lqg",)
+#: Controllers ``--compare`` accepts: every one of the table (``lqg`` with its filter).
+COMPARE_CONTROLLERS = CONTROLLERS
 #: The default list, in table order.
 DEFAULT_COMPARE = ("passive", "skyhook", "pid", "lqr", "mpc", "lqg")
 HUMP_HEIGHTS_M = (0.05, 0.075, 0.1)

@@ -11,7 +11,7 @@ from .compare import STROKE_LIMIT_M, CompareScenario, _controllers, _drive
 __all__ = ["write_compare_figures"]
 
 _COLOURS = {"passive": "#d62728", "skyhook": "#ff7f0e", "pid": "#8c564b", "lqr": "#1f77b4",
-            "mpc": "#2ca02c", "lqg": "#9467bd"}
+            "lqr-paper": "#17becf", "mpc": "#2ca02c", "lqg": "#9467bd"}
 
 
 def _colour(c: str) -> str:

@@ -30,8 +30,8 @@ from .montecarlo import McDraw
 __all__ = ["McJob", "run_job", "scenario_for", "METRIC_KEYS", "MC_CONTROLLERS",
            "DEFAULT_MC_CONTROLLERS", "STROKE_LIMIT_M", "parse_mc_controllers"]
 
-#: Controllers a Monte Carlo run accepts: the engine's, and the LQG with its filter.
-MC_CONTROLLERS = CONTROLLERS + ("lqg",)
+#: Controllers a Monte Carlo run accepts: every one of the table (``lqg`` with its filter).
+MC_CONTROLLERS = CONTROLLERS
 #: The default: the paper's LQR and the baselines of docs/controllers.md. The MPC (a QP
 #: per 5 ms step, stepped in Python) and the LQG (a Kalman design per drawn speed) cost more
 #: per drive: ask for them.
