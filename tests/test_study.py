@@ -90,7 +90,8 @@ def test_study_cli_writes_results_json(tmp_path):
     (["--distance", "0"], "--distance must be > 0"),
     (["--controller", "pdi"], "--controller must be one of"),
     (["--seeds", "x"], "--seeds"),
-    (["--compare", "lqr,pdi"], "--compare: unknown controller 'pdi'; choose from lqr, mpc, pid"),
+    (["--compare", "lqr,pdi"],
+     "--compare: unknown controller 'pdi'; choose from lqr, lqr-paper, mpc, pid"),
 ])
 @pytest.mark.slow
 def test_study_bad_input_is_one_line_error(tmp_path, args, match):
