@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import ParameterError
 from .model import Z3
 from .params import TABLE1, BusSeatParams
 
-__all__ = ["dynamic_tyre_force_n", "total_tyre_force_n", "lost_contact"]
+__all__ = ["dynamic_tyre_force_n", "total_tyre_force_n", "lost_contact", "time_off_road"]
 
 
 def dynamic_tyre_force_n(x: np.ndarray, zeta_m: np.ndarray | float, p: BusSeatParams = TABLE1):
@@ -32,3 +33,18 @@ def total_tyre_force_n(x: np.ndarray, zeta_m, p: BusSeatParams = TABLE1):
 def lost_contact(total_force_n) -> np.ndarray:
     """True where the wheel has left the road (total tyre force <= 0)."""
     return np.asarray(total_force_n) <= 0.0
+
+
+def time_off_road(total_force_n, dt_s: float) -> tuple[float, float]:
+    """Time the wheel is off the road: ``(seconds, fraction of the record)``.
+
+    total_force_n : (n,) total tyre force Z [N], one sample every ``dt_s`` [s]; each sample
+    with :func:`lost_contact` counts ``dt_s``. The fraction is of the n samples (0 for none).
+    While Z <= 0 the linear tyre spring pulls the wheel down to the road: the model is no
+    longer valid there (docs/fidelity.md, section 3.1).
+    """
+    if not (np.isfinite(dt_s) and dt_s > 0):
+        raise ParameterError(f"dt_s must be a finite number > 0 s, got {dt_s!r}")
+    off = lost_contact(total_force_n)
+    n = int(np.count_nonzero(off))
+    return n * float(dt_s), (n / off.size if off.size else 0.0)

@@ -23,7 +23,7 @@ from seat_control.lqr import PAPER_WEIGHTS, BrysonWeights
 from seat_sim.discrete import discretize
 from seat_sim.model import FA, Z1, Z1D, equilibrium_state
 from seat_sim.params import TABLE1, BusSeatParams
-from seat_sim.tyre import total_tyre_force_n
+from seat_sim.tyre import time_off_road, total_tyre_force_n
 
 __all__ = ["Scenario", "RunResult", "run_scenario", "controller_for", "road_samples",
            "PAPER_SCENARIOS", "RESULT_KEYS"]
@@ -39,7 +39,7 @@ PAPER_SCENARIOS = (
 #: Keys of one run in results.json.
 RESULT_KEYS = ("road_class", "speed_kmh", "suspension", "controller", "seed", "distance_m",
                "aw_rms", "z1_rms", "z1dot_rms", "u_max_abs", "fa_max_abs", "tyre_force_min",
-               "comfort")
+               "tyre_off_road_s", "tyre_off_road_fraction", "comfort")
 
 
 @dataclass(frozen=True)
@@ -163,6 +163,7 @@ def run_scenario(sc: Scenario, zeta_m: np.ndarray | None = None) -> RunResult:
     fs = 1.0 / sc.dt_s
     metrics = evaluate(traj.accel, fs)
     tyre = total_tyre_force_n(traj.x, zeta, sc.plant)
+    off_s, off_share = time_off_road(tyre, sc.dt_s)
     x = traj.x
     summary = {
         "road_class": sc.road_class,
@@ -177,6 +178,8 @@ def run_scenario(sc: Scenario, zeta_m: np.ndarray | None = None) -> RunResult:
         "u_max_abs": float(np.max(np.abs(traj.u))),
         "fa_max_abs": float(np.max(np.abs(x[:, FA]))),
         "tyre_force_min": float(np.min(tyre)),
+        "tyre_off_road_s": off_s,             # total tyre force <= 0 (seat_sim.tyre)
+        "tyre_off_road_fraction": off_share,
         "comfort": list(metrics.comfort),
     }
     return RunResult(sc, traj, metrics, tyre, summary)

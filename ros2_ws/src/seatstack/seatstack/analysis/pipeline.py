@@ -14,13 +14,14 @@ from pathlib import Path
 import numpy as np
 
 from seat_sim.params import GRAVITY_M_S2, TABLE1
+from seat_sim.tyre import lost_contact, time_off_road
 
 from ..errors import BagError
 from .extract import RunData, find_bag_dir, load_run
 from .figures import BagFigures, bag_figures, comparison_figures
 from .metrics import comfort_result
 from .scenario import scenario
-from .timing import loop_timing
+from .timing import loop_timing, sample_period_ns
 
 __all__ = ["analyze", "analyze_bag", "signal_summary", "applied_summary", "SCHEMA",
            "parse_remap"]
@@ -60,7 +61,12 @@ def _stats(v: np.ndarray, scale: float = 1.0) -> dict | None:
 
 
 def signal_summary(d: RunData) -> dict:
-    """RMS and extremes of the state, command and tyre force (SI units; None if absent)."""
+    """RMS and extremes of the state, command and tyre force (SI units; None if absent).
+
+    With a tyre force: the minimum total force Z = Z_st + Z_dyn [N] (Z_st of Table 1), the
+    samples with lost contact (Z <= 0) and the time off the road they make [s] (each
+    recorded sample counts one sample period) with its share of the recorded samples.
+    """
     x = d.x
     out = {"seat_displacement_m": _stats(x[:, 0]) if x.size else None,
            "seat_velocity_m_s": _stats(x[:, 1]) if x.size else None,
@@ -73,8 +79,15 @@ def signal_summary(d: RunData) -> dict:
                                 "state wheel effort" if d.tyre_dyn.size else None)
     if tyre.size:
         z_st = TABLE1.static_tyre_force_n
+        total = z_st + tyre
+        stamps = d.tyre_stamp_ns if d.tyre_force_n.size else d.state_stamp_ns
+        dt_ns = sample_period_ns(stamps) if len(stamps) == tyre.size else None
         out["static_tyre_force_n"] = z_st
-        out["lost_contact_samples"] = int(np.count_nonzero(z_st + tyre <= 0.0))
+        out["tyre_force_min_n"] = _clean(np.nanmin(total)) if np.isfinite(total).any() \
+            else None
+        out["lost_contact_samples"] = int(np.count_nonzero(lost_contact(total)))
+        out["tyre_off_road_s"], out["tyre_off_road_fraction"] = (
+            time_off_road(total, dt_ns * 1e-9) if dt_ns else (None, None))
     out["u_max_abs"] = out["command_u"]["max_abs"] if out["command_u"] else None
     out["fa_max_abs_n"] = out["actuator_force_n"]["max_abs"] if out["actuator_force_n"] \
         else None
@@ -179,6 +192,9 @@ def _comparison(entries: list[dict]) -> dict:
             "mtvv": c["mtvv"], "vdv": c["vdv"], "crest_factor": c["crest_factor"],
             "duration_s": c["duration_s"],
             "u_max_abs": e["signals"]["u_max_abs"], "fa_max_abs_n": e["signals"]["fa_max_abs_n"],
+            "tyre_force_min_n": e["signals"].get("tyre_force_min_n"),
+            "tyre_off_road_s": e["signals"].get("tyre_off_road_s"),
+            "tyre_off_road_fraction": e["signals"].get("tyre_off_road_fraction"),
             "latency_p99_ms": lat.get("p99"), "missing_samples": t["gaps"]["missing"],
             "held_fraction": (e.get("applied") or {}).get("held_fraction"),
         })

@@ -160,10 +160,22 @@ def _signal_blocks(e: dict) -> list:
                          f"{_f(v['min'] * scale)} … {_f(v['max'] * scale)}"])
     out = [("h", 3, "Signals"), ("table", ["signal", "RMS", "max |·|", "range"], rows)]
     if s.get("lost_contact_samples") is not None:
-        out.append(("p", f"Tyre force from {s['tyre_force_source']}; samples with lost contact "
-                         f"(Z_st + Z_dyn ≤ 0, Z_st = {s['static_tyre_force_n']:.0f} N): "
-                         f"{s['lost_contact_samples']}."))
+        zmin = s.get("tyre_force_min_n")
+        out.append(("p", f"Tyre force from {s['tyre_force_source']}; total Z = Z_st + Z_dyn "
+                         f"(Z_st = {s['static_tyre_force_n']:.0f} N), minimum "
+                         f"{_f(None if zmin is None else zmin / 1e3, '{:.1f}')} kN; samples "
+                         f"with lost contact (Z ≤ 0, where the linear tyre model no longer "
+                         f"holds): {s['lost_contact_samples']}, off the road "
+                         f"{_off_road_ms(s)}."))
     return out
+
+
+def _off_road_ms(d: dict) -> str:
+    """"33 ms (0.37 %)": the time off the road of a bag's numbers, or "–"."""
+    if d.get("tyre_off_road_s") is None:
+        return "–"
+    return (f"{d['tyre_off_road_s'] * 1e3:.0f} ms "
+            f"({100 * d['tyre_off_road_fraction']:.2f} % of the samples)")
 
 
 _FIG_TITLES = {
@@ -195,13 +207,15 @@ def blocks(doc: dict) -> list:
     if comp:
         head = ["bag", "road", "speed km/h", "controller", "a_w RMS m/s²", "live a_w m/s²",
                 "vs reference", "a_w gaps filled m/s²", "comfort", "MTVV", "VDV", "max |u|", "latency p99 ms",
-                "missing samples"]
+                "missing samples", "min tyre force kN", "off the road ms"]
         rows = [[r["label"], _f(r["road_class"]), _f(r["speed_kmh"], "{:g}"),
                  _f(r["controller"]), _f(r["aw_rms"]), _f(r["aw_rms_monitor"]),
                  _pct(None if r["reduction_vs_reference"] is None
                       else -r["reduction_vs_reference"]),
                  _f(r["aw_rms_gapfilled"]), _f(r["comfort"]), _f(r["mtvv"]), _f(r["vdv"]), _f(r["u_max_abs"], "{:.3f}"),
-                 _f(r["latency_p99_ms"], "{:.3f}"), _f(r["missing_samples"], "{:d}")]
+                 _f(r["latency_p99_ms"], "{:.3f}"), _f(r["missing_samples"], "{:d}"),
+                 _f(None if r.get("tyre_force_min_n") is None else r["tyre_force_min_n"] / 1e3,
+                    "{:.1f}"), _off_road_ms(r)]
                 for r in comp["rows"]]
         out += [("h", 2, "Comparison"),
                 ("p", f"Reference: {comp['reference']} ({comp['reference_rule']}); "

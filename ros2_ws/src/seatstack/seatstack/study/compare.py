@@ -15,7 +15,8 @@ with its Kalman filter on the seat kit's noisy sensors (``lqg-rel`` of
 Per run (:data:`COMPARE_KEYS`): a_w and its Table 4 label, the ISO 2631-1 check of the
 basic method (crest factor, MTVV and VDV ratios), the peak stroke, the end-stop hits (entries
 into |z1 - z2| >= 50 mm) and the time beyond it, the peak |u| and the share of steps
-saturated, the tyre-load minimum; on humps also the shock metrics of the event window (from
+saturated, the tyre-load minimum and the time off the road (total tyre force <= 0, where the
+linear tyre model no longer holds); on humps also the shock metrics of the event window (from
 the wheel reaching the hump to 2 s after it left it).
 
 No ROS. Outputs (:func:`write_compare`): compare.csv, compare.json, compare.md and figures.
@@ -36,7 +37,7 @@ from seat_control.comfort.metrics import basic_method_check, evaluate
 from seat_control.comfort.shock import shock_metrics
 from seat_control.controllers import CONTROLLERS
 from seat_sim.params import TABLE1
-from seat_sim.tyre import total_tyre_force_n
+from seat_sim.tyre import time_off_road, total_tyre_force_n
 
 from ..engine import PAPER_SCENARIOS, Scenario, road_samples, run_scenario
 from ..errors import SeatstackError
@@ -64,7 +65,7 @@ COMPARE_KEYS = ("set", "road_class", "speed_kmh", "hump_height_m", "seed", "cont
                 "aw_rms", "comfort", "crest_factor", "mtvv_ratio", "vdv_ratio",
                 "basic_method_sufficient", "peak_stroke_m", "end_stop_hits",
                 "end_stop_time_s", "u_max_abs", "saturated_share", "tyre_force_min_n",
-                "event_peak_accel_m_s2", "event_vdv_m_s175", "event_peak_stroke_m")
+                "tyre_off_road_s", "tyre_off_road_fraction", "event_peak_accel_m_s2", "event_vdv_m_s175", "event_peak_stroke_m")
 
 
 @dataclass(frozen=True)
@@ -151,6 +152,8 @@ def run_one(cs: CompareScenario, controller: str) -> dict:
     check = basic_method_check(m)
     stroke = x[:, 0] - x[:, 2]
     hits, n_beyond, peak = _hits(stroke, STROKE_LIMIT_M)
+    tyre = total_tyre_force_n(x, zeta, plant)
+    off_s, off_share = time_off_road(tyre, dt)
     row = {
         "set": cs.kind, "road_class": cs.road_class, "speed_kmh": cs.speed_kmh,
         "hump_height_m": cs.hump_height_m, "seed": cs.seed, "controller": controller,
@@ -160,7 +163,8 @@ def run_one(cs: CompareScenario, controller: str) -> dict:
         "peak_stroke_m": peak, "end_stop_hits": hits, "end_stop_time_s": n_beyond * dt,
         "u_max_abs": float(np.max(np.abs(u))),
         "saturated_share": float(np.mean(np.abs(u) >= _SATURATED)),
-        "tyre_force_min_n": float(np.min(total_tyre_force_n(x, zeta, plant))),
+        "tyre_force_min_n": float(np.min(tyre)),
+        "tyre_off_road_s": off_s, "tyre_off_road_fraction": off_share,
         "event_peak_accel_m_s2": None, "event_vdv_m_s175": None, "event_peak_stroke_m": None,
     }
     win = cs.event_window_s()
@@ -245,6 +249,7 @@ def compare_markdown(rows: list[dict]) -> str:
             f"{_mean([r for r in rnd if r['controller'] == c], 'aw_rms'):.3f}" for c in ctrls)
             + " |", ""]
         lines += _limits_table(rnd, ctrls, "Random roads: the limits")
+        lines += _tyre_table(rnd, ctrls, "Random roads: tyre load")
     for kind, title in (("hump", "Humps (class B road, new seat)"),
                         ("hump-worn", f"Humps on a worn seat (k1, c1 at {WORN_FACTOR:.0%})")):
         hm = [r for r in rows if r["set"] == kind]
@@ -267,14 +272,16 @@ def compare_markdown(rows: list[dict]) -> str:
             lines.append(f"| {h * 1e3:.0f} | {v:g} | " + " | ".join(cells) + " |")
         lines.append("")
         lines += _limits_table(hm, ctrls, f"{title}: the limits")
+        lines += _tyre_table(hm, ctrls, f"{title}: tyre load")
     return "\n".join(lines) + "\n"
 
 
 def _limits_table(rows, ctrls, title) -> list[str]:
     out = [f"### {title}", "",
            "| controller | a_w mean | peak stroke max [mm] | end-stop hits | peak abs(u) max "
-           "| saturated [% of steps] | tyre load min [kN] | basic method enough |",
-           "|---|---|---|---|---|---|---|---|"]
+           "| saturated [% of steps] | tyre load min [kN] | off the road [ms] (drives) "
+           "| basic method enough |",
+           "|---|---|---|---|---|---|---|---|---|"]
     for c in ctrls:
         sel = [r for r in rows if r["controller"] == c]
         ok = sum(r["basic_method_sufficient"] for r in sel)
@@ -283,5 +290,30 @@ def _limits_table(rows, ctrls, title) -> list[str]:
                    f"{sum(r['end_stop_hits'] for r in sel)} | "
                    f"{max(r['u_max_abs'] for r in sel):.2f} | "
                    f"{100 * _mean(sel, 'saturated_share'):.2f} | "
-                   f"{min(r['tyre_force_min_n'] for r in sel) / 1e3:.2f} | {ok}/{len(sel)} |")
+                   f"{min(r['tyre_force_min_n'] for r in sel) / 1e3:.2f} | "
+                   f"{1e3 * sum(r['tyre_off_road_s'] for r in sel):.0f} "
+                   f"({sum(r['tyre_off_road_s'] > 0 for r in sel)}/{len(sel)}) | "
+                   f"{ok}/{len(sel)} |")
+    return out + [""]
+
+
+def _tyre_table(rows, ctrls, title) -> list[str]:
+    """Per drive and controller: the tyre load minimum [kN] and the time off the road [ms]
+    (total tyre force <= 0; its share of the drive)."""
+    hump = any(r["hump_height_m"] is not None for r in rows)
+    out = [f"### {title}: minimum [kN] / time off the road [ms] (% of the drive)", "",
+           ("| height mm " if hump else "| class ") + "| km/h | seed | " + " | ".join(ctrls)
+           + " |", "|---|---|---|" + "---|" * len(ctrls)]
+    keys = sorted({(r["hump_height_m"] if hump else r["road_class"], r["speed_kmh"], r["seed"])
+                   for r in rows})
+    for key in keys:
+        cells = []
+        for c in ctrls:
+            sel = [r for r in rows if ((r["hump_height_m"] if hump else r["road_class"]),
+                                       r["speed_kmh"], r["seed"], r["controller"]) == (*key, c)]
+            cells.append(f"{sel[0]['tyre_force_min_n'] / 1e3:.1f} / "
+                         f"{sel[0]['tyre_off_road_s'] * 1e3:.0f} "
+                         f"({100 * sel[0]['tyre_off_road_fraction']:.2f} %)" if sel else "-")
+        first = f"{key[0] * 1e3:.0f}" if hump else key[0]
+        out.append(f"| {first} | {key[1]:g} | {key[2]} | " + " | ".join(cells) + " |")
     return out + [""]

@@ -25,7 +25,8 @@ def write_figures(res: StudyResult, out: Path) -> list[Path]:
     figs = [(c, float(v)) for c, v in FIGURE_SCENARIOS if (c, float(v), "passive") in ex]
     if figs:
         paths.append(_timeseries(res, figs, out, "fig05_tyre_force.png", "tyre force Z [kN]",
-                                 lambda r: r.tyre_force_n / 1e3, both=True))
+                                 lambda r: r.tyre_force_n / 1e3, both=True,
+                                 decorate=_tyre_contact))
         at60 = [(c, 60.0) for c in res.config.classes if (c, 60.0, "passive") in ex] or figs
         paths.append(_timeseries(res, at60, out, "fig06_acceleration.png",
                                  "seat acceleration [m/s²]", lambda r: r.trajectory.accel))
@@ -83,17 +84,32 @@ def _fig4_wk(out: Path) -> Path:
     return save(fig, out / "fig04_wk.png")
 
 
-def _timeseries(res, scen, out, name, ylabel, get, passive=True, both=True) -> Path:
+def _timeseries(res, scen, out, name, ylabel, get, passive=True, both=True,
+                decorate=None) -> Path:
+    """One panel per (class, speed); ``decorate(ax, runs)`` may add to a panel, given its
+    {suspension: RunResult}."""
     fig, axes = new_figure(len(scen), 1, w=8, h=2.2, sharex=False)
     for ax, (c, v) in zip(axes[:, 0], scen):
+        runs = {}
         for susp in (("passive", "active") if passive else ("active",)):
-            r = res.examples[(c, v, susp)]
+            r = runs[susp] = res.examples[(c, v, susp)]
             ax.plot(r.distance_m, get(r), label=susp, **_STYLE[susp])
         ax.set(ylabel=ylabel, title=f"class {c}, {v:g} km/h")
+        if decorate is not None:
+            decorate(ax, runs)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="upper right")
     axes[-1, 0].set_xlabel("distance [m]")
     return save(fig, out / name)
+
+
+def _tyre_contact(ax, runs: dict) -> None:
+    """Fig. 5: the line Z = 0 (loss of contact) and, in the title, each run's minimum and
+    its time off the road."""
+    ax.axhline(0.0, color="k", lw=0.6, ls=":")
+    text = "; ".join(f"{s}: min {r.summary['tyre_force_min'] / 1e3:.1f} kN, off the road "
+                     f"{r.summary['tyre_off_road_s'] * 1e3:.0f} ms" for s, r in runs.items())
+    ax.set_title(f"{ax.get_title()} ({text})", fontsize=8)
 
 
 def _fig7_psd(res: StudyResult, out: Path) -> Path:

@@ -39,6 +39,12 @@ def write_tables(res: StudyResult, out: Path) -> list[Path]:
     return [pj, pc, pm]
 
 
+def _off_road(a: dict, n_seeds: int) -> str:
+    """"33 (0.37 %)" ms off the road of an aggregate row (with seeds: the longest, k/n)."""
+    text = f"{a['tyre_off_road_s_max'] * 1e3:.0f} ({100 * a['tyre_off_road_fraction_max']:.2f} %)"
+    return text + (f", {a['seeds_off_road']}/{n_seeds} seeds" if n_seeds > 1 else "")
+
+
 def _markdown(res: StudyResult, agg: list[dict]) -> str:
     n = len(res.config.seeds)
     lines = [
@@ -47,11 +53,15 @@ def _markdown(res: StudyResult, agg: list[dict]) -> str:
         f"Distance {res.config.distance_m:g} m per run, seeds {list(res.config.seeds)}, "
         f"active controller `{res.config.controller}`, 1 kHz ZOH plant. a_w is the ISO 2631-1 "
         "Wk-weighted RMS of the seat acceleration (eq. 25)" + (
-            "; mean ± 1 s.d. over seeds." if n > 1 else "."),
+            "; mean ± 1 s.d. over seeds." if n > 1 else ".") + " Off the road: the time "
+        "with the total tyre force Z = Z_st + Z_dyn <= 0, where the linear tyre model no "
+        "longer holds (docs/fidelity.md)" + ("; the longest of the seeds, and how many seeds "
+                                             "left the road." if n > 1 else "."),
         "",
         "| class | speed km/h | passive a_w m/s² | active a_w m/s² | reduction | passive comfort "
-        "| active comfort | max abs u | max abs Fa N | min tyre force kN |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| active comfort | max abs u | max abs Fa N | min tyre force kN | off the road ms (% "
+        "of the drive), passive / active |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     key = {(a["road_class"], a["speed_kmh"], a["suspension"]): a for a in agg}
     from seat_control.comfort.bands import classify
@@ -67,7 +77,8 @@ def _markdown(res: StudyResult, agg: list[dict]) -> str:
             f"| {c} | {v:g} | {fmt(p)} | {fmt(a)} | {red:.0f} % | "
             f"{', '.join(classify(p['aw_rms_mean']))} | {', '.join(classify(a['aw_rms_mean']))} "
             f"| {a['u_max_abs_max']:.2f} | {a['fa_max_abs_max']:.0f} | "
-            f"{min(p['tyre_force_min'], a['tyre_force_min']) / 1e3:.1f} |")
+            f"{min(p['tyre_force_min'], a['tyre_force_min']) / 1e3:.1f} | "
+            f"{_off_road(p, n)} / {_off_road(a, n)} |")
     for title, rows, key_name, unit in (("Seat wear (Fig. 13)", res.wear, "wear_factor", "%"),
                                         ("Driver mass (Fig. 14)", res.mass, "driver_mass_kg",
                                          "kg")):

@@ -62,7 +62,8 @@ class StudyResult:
     examples: dict[tuple[str, float, str], RunResult] = field(default_factory=dict)
 
     def aggregate(self) -> list[dict]:
-        """Mean and standard deviation of aw_rms per (class, speed, suspension) over seeds."""
+        """Per (class, speed, suspension) over the seeds: mean and standard deviation of
+        aw_rms, the extremes of the others, and the seeds whose wheel left the road."""
         groups: dict[tuple, list[dict]] = {}
         for r in self.runs:
             groups.setdefault((r["road_class"], r["speed_kmh"], r["suspension"]), []).append(r)
@@ -77,7 +78,11 @@ class StudyResult:
                         "z1dot_rms_mean": float(np.mean([r["z1dot_rms"] for r in rs])),
                         "u_max_abs_max": float(max(r["u_max_abs"] for r in rs)),
                         "fa_max_abs_max": float(max(r["fa_max_abs"] for r in rs)),
-                        "tyre_force_min": float(min(r["tyre_force_min"] for r in rs))})
+                        "tyre_force_min": float(min(r["tyre_force_min"] for r in rs)),
+                        "tyre_off_road_s_max": float(max(r["tyre_off_road_s"] for r in rs)),
+                        "tyre_off_road_fraction_max": float(max(
+                            r["tyre_off_road_fraction"] for r in rs)),
+                        "seeds_off_road": sum(r["tyre_off_road_s"] > 0 for r in rs)})
         return out
 
 
