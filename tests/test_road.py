@@ -469,8 +469,9 @@ class TestMeasuredRoad:
         ("0,0\n", r"road.csv: needs at least 2 rows .* got 1"),
         ("distance,elevation\n", r"needs at least 2 rows .* got 0"),
         ("", r"needs at least 2 rows .* got 0"),
-        ("0,0\n1,0.5\n2,-1.5\n", r"road.csv line 3: elevation -1.5 m exceeds the plausibility "
-                                 r"limit \|z\| <= 1 m \(is the file in mm\?\)"),
+        ("0,0\n1,0.2\n2,-1.5\n", r"road.csv line 3: the road falls 1.7 m over 1 m from line 2 "
+                                 r"\(170 % grade\), beyond the plausibility limits \(35 % over "
+                                 r"1 m, a step of 0.3 m; is the file in mm\?\)"),
     ])
     def test_bad_csv(self, tmp_path, text, match):
         p = write(tmp_path, text)
@@ -489,16 +490,55 @@ class TestMeasuredRoad:
 
     def test_options_and_arrays(self, tmp_path):
         p = write(tmp_path, "0,0\n1,1.5\n")
-        assert MeasuredRoad.from_csv(p, max_abs_elevation_m=2.0).elevation_m(0.5) == 0.75
+        assert MeasuredRoad.from_csv(p, max_grade_pct=200.0).elevation_m(0.5) == 0.75
         with pytest.raises(RoadError, match=r"past_end must be one of raise, hold, got 'wrap'"):
             MeasuredRoad.from_csv(p, past_end="wrap")
-        with pytest.raises(RoadError, match=r"max_abs_elevation_m must be a finite number > 0"):
-            MeasuredRoad.from_csv(p, max_abs_elevation_m=0)
+        with pytest.raises(RoadError, match=r"max_grade_pct must be a finite number > 0"):
+            MeasuredRoad.from_csv(p, max_grade_pct=0)
+        with pytest.raises(RoadError, match=r"max_step_m must be a finite number > 0"):
+            MeasuredRoad.from_csv(p, max_step_m=float("nan"))
         with pytest.raises(RoadError, match=r"<arrays>: distances and elevations must be 1-D "
                                             r"of equal length, got shapes \(3,\) and \(2,\)"):
             MeasuredRoad([0, 1, 2], [0, 0])
         with pytest.raises(RoadError, match=r"<arrays> row 1: distance 0.0 m is not greater"):
             MeasuredRoad([0.0, 0.0], [0, 0])
+
+
+class TestPlausibilityBySlope:
+    """A measured route keeps its elevation: the check is on the grade and on single jumps,
+    not on the level."""
+
+    def test_a_route_over_a_hill_loads(self, tmp_path):
+        # a 6 % grade held for 100 m and a 12 m hill: tens of metres of elevation
+        x = np.arange(0.0, 2000.0, 0.5)
+        z = np.clip(x - 100.0, 0.0, 100.0) * 0.06 + 12.0 * 0.5 * (
+            1 - np.cos(2 * np.pi * np.clip(x - 1000.0, 0.0, 600.0) / 600.0))
+        p = tmp_path / "route.csv"
+        np.savetxt(p, np.c_[x, z], delimiter=",")
+        road = MeasuredRoad.from_csv(p)
+        assert road.elevation_m(150.0) == pytest.approx(3.0)
+        assert road.elevation_m(1300.0) == pytest.approx(6.0 + 12.0)
+
+    def test_a_kerb_is_a_step_not_a_unit_error(self):
+        # 0.25 m in one 1 cm row: a step; over the 1 m baseline it is a 25 % grade
+        x = np.arange(0.0, 10.0, 0.01)
+        z = np.where(x >= 5.0, 0.25, 0.0)
+        assert MeasuredRoad(x, z).elevation_m(6.0) == 0.25
+        with pytest.raises(RoadError, match=r"row 500: the road rises 0.4 m over 0.01 m"):
+            MeasuredRoad(x, np.where(x >= 5.0, 0.4, 0.0))
+
+    def test_a_file_in_mm_is_refused_by_its_slope(self):
+        # the same class B road in m loads; in mm every slope is 1000 times too steep
+        x = np.arange(0.0, 250.0, 0.1)
+        z = road_time_series_of(x)
+        MeasuredRoad(x, z)
+        with pytest.raises(RoadError, match=r"is the file in mm\?"):
+            MeasuredRoad(x, 1000.0 * z)
+
+
+def road_time_series_of(x_m: np.ndarray) -> np.ndarray:
+    """The elevation of the synthetic class B road (seed 0) at distances ``x_m`` [m]."""
+    return rp.SyntheticRoad(rp.RoadSpec(road_class="B", seed=0)).elevation_m(x_m)
 
 
 def test_public_api_and_no_ros():
@@ -511,5 +551,5 @@ def test_public_api_and_no_ros():
         assert hasattr(rp, name), name
     pkg = pathlib.Path(rp.__file__).parent
     for f in ("__init__.py", "iso8608.py", "synthesis.py", "timebase.py", "csv_road.py",
-              "events.py"):
+              "events.py", "terrain.py", "checks.py"):
         assert "rclpy" not in (pkg / f).read_text()

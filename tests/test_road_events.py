@@ -190,7 +190,8 @@ def test_events_sum_and_keep_the_shape():
     assert event_elevation((), [1.0, 2.0]).tolist() == [0.0, 0.0]
     with pytest.raises(RoadError, match="x_m must be finite"):
         event_elevation(evs, [0.0, math.nan])
-    with pytest.raises(RoadError, match="road events must be SpeedHump, Pothole or Step, got str"):
+    with pytest.raises(RoadError, match="road events must be SpeedHump, Pothole, Step, Grade "
+                                        "or Hill, got str"):
         event_elevation(("hump",), [0.0])
 
 
@@ -255,7 +256,7 @@ def test_any_event_round_trips_exactly(ev):
 
 BAD_SPECS = [
     ("bump:h=1@2", r"^road event 'bump:h=1@2': unknown kind 'bump' \(kinds: hump, pothole, "
-                   r"step\)$"),
+                   r"step, grade, hill\)$"),
     ("hump:h=0.1,l=3@5", r"a hump is hump:PROFILE:KEY=VALUE,...@AT with PROFILE one of "
                          r"circular, flat-top, sinusoidal"),
     ("hump:round:h=0.1,l=3@5", r"unknown hump profile 'round' \(profiles: circular, "
@@ -315,7 +316,8 @@ def test_bad_spec_is_one_line_naming_the_token_or_field(spec, match):
     (lambda: Pothole(at_m=0, depth_m=0.05, length_m=math.inf),
      r"Pothole\.length_m must be a finite number in m, got inf"),
     (lambda: Step(at_m=0, height_m=-2.0), r"Step\.height_m -2\.0 m exceeds the plausibility"),
-    (lambda: parse_events([3]), r"road events must be specs or SpeedHump, Pothole, Step "
+    (lambda: parse_events([3]), r"road events must be specs or SpeedHump, Pothole, Step, "
+                                r"Grade or Hill "
                                 r"objects, got int"),
     (lambda: parse_event(3), r"a road event spec must be a string, got int"),
     (lambda: format_event("hump"), r"not a road event: str"),

@@ -8,8 +8,12 @@ File format (see ``docs/road.md``):
 * blank lines and lines starting with ``#`` are ignored; a UTF-8 byte-order mark is not data
   (the parsing is :mod:`seat_common.csvtable`'s, shared with the accelerometer logs);
 * distances strictly increasing (they need not be uniform), at least 2 rows, every value
-  finite, and ``|elevation| <= max_abs_elevation_m`` (1 m by default: a larger value is
-  almost certainly a unit error such as millimetres).
+  finite;
+* plausible by its slope, whatever its level (a real route climbs hills: a 6 % grade over
+  100 m rises 6 m): over any stretch of at least 1 m the grade is at most ``max_grade_pct``
+  (35 % by default, the steepest public streets), and between two rows the road may jump by
+  at most ``max_step_m`` (0.3 m, a high kerb) more than that grade allows. A file in
+  millimetres fails the first rule (every slope reads 1000 times too steep).
 
 Between rows the elevation is interpolated linearly. Outside ``[x_start_m, x_end_m]`` the
 road raises :class:`RoadError` by default (``past_end="raise"``: no invented road), or holds
@@ -40,12 +44,17 @@ from seat_common.csvtable import (CsvColumnsError, CsvFileError, CsvValueError,
 
 from .errors import RoadError
 from .events import RoadEvent, event_elevation, format_event, format_events, parse_events
+from .terrain import MAX_GRADE_PCT
 
-__all__ = ["MeasuredRoad", "PAST_END_MODES"]
+__all__ = ["MeasuredRoad", "PAST_END_MODES", "MAX_STEP_M", "GRADE_BASELINE_M"]
 
 #: Accepted values of ``past_end``.
 PAST_END_MODES: tuple[str, ...] = ("raise", "hold")
 _END_TOL_M = 1e-9
+#: Largest jump of the road between two rows beyond what the grade limit allows [m].
+MAX_STEP_M = 0.3
+#: Shortest stretch over which the grade limit is checked [m].
+GRADE_BASELINE_M = 1.0
 #: CsvFileError.reason -> how the problem reads after "road CSV 'path' " ({} = OS message)
 _FILE_PROBLEM = {"missing": "not found", "directory": "is a directory, not a file",
                  "permission": "cannot be read: {}", "encoding": "is not a UTF-8 text file",
@@ -62,11 +71,13 @@ class MeasuredRoad:
     distances_m : (m,) array_like
         Distances [m], finite and strictly increasing, m >= 2.
     elevations_m : (m,) array_like
-        Elevations [m], finite, ``|z| <= max_abs_elevation_m``.
+        Elevations [m], finite, plausible by slope (module notes).
     past_end : {"raise", "hold"}, optional
         Behaviour outside the measured range (see the module notes). Default ``"raise"``.
-    max_abs_elevation_m : float, optional
-        Plausibility limit on ``|z|`` [m]. Default 1.
+    max_grade_pct : float, optional
+        Plausibility limit of the grade over any stretch of >= 1 m [%]. Default 35.
+    max_step_m : float, optional
+        Plausibility limit of a jump between two rows [m]. Default 0.3.
     source : str, optional
         Name used in messages and :meth:`describe` (the file path for :meth:`from_csv`).
     events : iterable of SpeedHump, Pothole, Step or spec strings, optional
@@ -80,12 +91,13 @@ class MeasuredRoad:
     """
 
     def __init__(self, distances_m, elevations_m, *, past_end: str = "raise",
-                 max_abs_elevation_m: float = 1.0, source: str = "<arrays>",
+                 max_grade_pct: float = MAX_GRADE_PCT, max_step_m: float = MAX_STEP_M,
+                 source: str = "<arrays>",
                  events: Iterable[RoadEvent | str] | str = ()) -> None:
-        self._init(distances_m, elevations_m, past_end, max_abs_elevation_m, source, None,
-                   parse_events(events))
+        self._init(distances_m, elevations_m, past_end, (max_grade_pct, max_step_m), source,
+                   None, parse_events(events))
 
-    def _init(self, distances_m, elevations_m, past_end: str, max_abs_elevation_m: float,
+    def _init(self, distances_m, elevations_m, past_end: str, limits: tuple[float, float],
               source: str, lines: Sequence[int] | None,
               events: tuple[RoadEvent, ...] = (),
               event_lines: Sequence[int] | None = None) -> None:
@@ -95,10 +107,10 @@ class MeasuredRoad:
         if past_end not in PAST_END_MODES:
             raise RoadError(f"past_end must be one of {', '.join(PAST_END_MODES)}, "
                             f"got {past_end!r}")
-        lim = max_abs_elevation_m
-        if isinstance(lim, bool) or not isinstance(lim, (int, float)) or not (
-                math.isfinite(lim) and lim > 0):
-            raise RoadError(f"max_abs_elevation_m must be a finite number > 0 m, got {lim!r}")
+        for name, lim in zip(("max_grade_pct", "max_step_m"), limits):
+            if isinstance(lim, bool) or not isinstance(lim, (int, float)) or not (
+                    math.isfinite(lim) and lim > 0):
+                raise RoadError(f"{name} must be a finite number > 0, got {lim!r}")
         try:
             x = np.array(distances_m, dtype=np.float64)
             z = np.array(elevations_m, dtype=np.float64)
@@ -122,11 +134,16 @@ class MeasuredRoad:
             raise RoadError(f"{where(i)}: distance {float(x[i])!r} m is not greater than the "
                             f"previous {float(x[i - 1])!r} m (distances must be strictly "
                             "increasing)")
-        bad = np.flatnonzero(np.abs(z) > lim)
-        if bad.size:
-            i = bad[0]
-            raise RoadError(f"{where(i)}: elevation {float(z[i])!r} m exceeds the plausibility limit "
-                            f"|z| <= {lim:g} m (is the file in mm?)")
+        implausible = _implausible(x, z, limits[0] / 100.0, limits[1])
+        if implausible is not None:
+            i, j = implausible
+            dz, dx = float(z[j] - z[i]), float(x[j] - x[i])
+            raise RoadError(f"{where(j)}: the road {'rises' if dz > 0 else 'falls'} "
+                            f"{abs(dz):.4g} m over {dx:.4g} m from {where(i).split()[-2]} "
+                            f"{where(i).split()[-1]} ({100 * abs(dz) / dx:.4g} % grade), "
+                            f"beyond the plausibility limits ({limits[0]:g} % over "
+                            f"{GRADE_BASELINE_M:g} m, a step of {limits[1]:g} m; is the file "
+                            "in mm?)")
         for i, ev in enumerate(events):
             if not x[0] - _END_TOL_M <= ev.at_m <= x[-1] + _END_TOL_M:
                 at = (f"{source} line {event_lines[i]}" if event_lines is not None
@@ -143,7 +160,7 @@ class MeasuredRoad:
 
     @classmethod
     def from_csv(cls, path: str | os.PathLike, *, past_end: str = "raise",
-                 max_abs_elevation_m: float = 1.0,
+                 max_grade_pct: float = MAX_GRADE_PCT, max_step_m: float = MAX_STEP_M,
                  events: Iterable[RoadEvent | str] | str = ()) -> MeasuredRoad:
         """Read a road from a CSV of (distance m, elevation m) rows, and its ``# event:``
         lines.
@@ -154,8 +171,8 @@ class MeasuredRoad:
             The file (format in the module notes).
         past_end : {"raise", "hold"}, optional
             Behaviour outside the measured range. Default ``"raise"``.
-        max_abs_elevation_m : float, optional
-            Plausibility limit on ``|z|`` [m]. Default 1.
+        max_grade_pct, max_step_m : float, optional
+            Plausibility limits by slope (module notes): 35 % and 0.3 m.
         events : iterable of SpeedHump, Pothole, Step or spec strings, optional
             Road events added after the file's own ``# event:`` lines. Default ``()``.
 
@@ -168,7 +185,7 @@ class MeasuredRoad:
         RoadError
             One line naming the file, the line and the problem: missing or unreadable file,
             wrong column count, non-numeric cell, NaN/Inf, distances not strictly
-            increasing, fewer than 2 rows, implausibly large elevation, a bad ``# event:``
+            increasing, fewer than 2 rows, an implausible slope, a bad ``# event:``
             spec, an event outside the measured range.
         """
         name = os.fspath(path)
@@ -186,7 +203,7 @@ class MeasuredRoad:
         lines = table.lines
         file_events, event_lines = _file_events(name)
         road = cls.__new__(cls)
-        road._init(xs, zs, past_end, max_abs_elevation_m, name, lines,
+        road._init(xs, zs, past_end, (max_grade_pct, max_step_m), name, lines,
                    file_events + parse_events(events), event_lines)
         return road
 
@@ -278,6 +295,25 @@ class MeasuredRoad:
     def __repr__(self) -> str:
         return (f"MeasuredRoad(<{self._x.size} rows from {self._source}>, "
                 f"past_end={self._past_end!r})")
+
+
+def _implausible(x: np.ndarray, z: np.ndarray, max_grade: float, max_step_m: float
+                 ) -> tuple[int, int] | None:
+    """The first pair of rows (i, j) whose slope is implausible, else None: a stretch of at
+    least :data:`GRADE_BASELINE_M` steeper than ``max_grade`` [-], or two neighbouring rows
+    whose jump exceeds what that grade allows by more than ``max_step_m`` [m]."""
+    dx, dz = np.diff(x), np.diff(z)
+    bad = np.flatnonzero(np.abs(dz) > max_grade * dx + max_step_m)
+    first = (int(bad[0]), int(bad[0]) + 1) if bad.size else None
+    j = np.searchsorted(x, x + GRADE_BASELINE_M - 1e-12)          # first row >= 1 m on
+    i = np.flatnonzero(j < x.size)
+    j = j[i]
+    steep = np.flatnonzero(np.abs(z[j] - z[i]) > max_grade * (x[j] - x[i]))
+    if steep.size:
+        pair = (int(i[steep[0]]), int(j[steep[0]]))
+        if first is None or pair[1] < first[1]:
+            first = pair
+    return first
 
 
 def _file_events(name: str) -> tuple[tuple[RoadEvent, ...], list[int]]:

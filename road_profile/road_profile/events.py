@@ -1,4 +1,5 @@
-"""Discrete road events on top of a road: speed humps, potholes and steps (no ROS).
+"""Discrete road events on top of a road: speed humps, potholes, steps, and the terrain of
+:mod:`.terrain` (grades and hills) (no ROS).
 
 Every event starts at a distance ``at_m`` [m] along the road and adds an elevation [m]
 (positive up) to the road it is placed on; events superpose by plain addition. With ``s =
@@ -54,12 +55,16 @@ of a road CSV), one event each::
                                        hump:sinusoidal:h=0.1,l=3.7@200
     pothole:d=D,l=L@AT                 pothole:d=0.05,l=0.6@120
     step:h=H[,r=R]@AT                  step:h=0.03@300    step:h=-0.02,r=0.1@400
+    grade:pct=P[,len=L][,r=R]@AT       grade:pct=6@200,len=300  (keys may follow AT)
+    hill:h=H,l=L@AT                    hill:h=12,l=600@100
 
-All numbers in metres (``float`` syntax): ``h`` height (``height_m``; signed for a step),
-``l`` length (``length_m``), ``p`` plateau (``plateau_m``, flat-top humps only, required
-there), ``d`` depth (``depth_m``, > 0: the surface goes down), ``r`` ramp (``ramp_m``,
-steps only, default 0) and ``AT`` the start distance (``at_m``). Keys may come in any
-order; blanks around tokens are ignored; the kind and the profile are case-insensitive.
+All numbers in metres (``float`` syntax) but ``pct`` (grade, %): ``h`` height
+(``height_m``; signed for a step and a hill), ``l`` and ``len`` length (``length_m``), ``p``
+plateau (``plateau_m``, flat-top humps only, required there), ``d`` depth (``depth_m``, > 0:
+the surface goes down), ``r`` ramp (``ramp_m``: a step's, default 0; a grade's vertical
+curves, default 50) and ``AT`` the start distance (``at_m``). Keys may come in any order,
+before ``@AT`` or after it (``@AT,KEY=VALUE``); blanks around tokens are ignored; the kind
+and the profile are case-insensitive.
 Several specs join with ``;`` (:func:`parse_events`). :func:`format_event` writes the same
 spec back, with every number as ``repr`` writes it, so ``parse_event(format_event(e)) == e``.
 """
@@ -72,58 +77,23 @@ from typing import Union
 
 import numpy as np
 
+from .checks import MAX_EVENT_HEIGHT_M
+from .checks import height as _height
+from .checks import length as _length
+from .checks import number as _number
+from .checks import set_fields as _set
 from .errors import RoadError
+from .terrain import Grade, Hill, raised_cosine
 
-__all__ = ["SpeedHump", "Pothole", "Step", "RoadEvent", "HUMP_PROFILES", "EVENT_KINDS",
+__all__ = ["SpeedHump", "Pothole", "Step", "Grade", "Hill", "RoadEvent", "HUMP_PROFILES", "EVENT_KINDS",
            "MAX_EVENT_HEIGHT_M", "event_elevation", "parse_event", "parse_events",
            "format_event", "format_events"]
 
 #: Accepted ``SpeedHump.profile`` values.
 HUMP_PROFILES: tuple[str, ...] = ("circular", "flat-top", "sinusoidal")
 #: Kinds of the text spec.
-EVENT_KINDS: tuple[str, ...] = ("hump", "pothole", "step")
-#: Plausibility limit of a height or depth [m]; a larger value is almost certainly in mm.
-MAX_EVENT_HEIGHT_M = 1.0
+EVENT_KINDS: tuple[str, ...] = ("hump", "pothole", "step", "grade", "hill")
 
-_TWO_PI = 2.0 * math.pi
-
-
-# ------------------------------------------------------------------------- validation
-def _number(cls: str, name: str, v: object) -> float:
-    ok = not isinstance(v, bool)
-    if ok:
-        try:
-            f = float(v)  # type: ignore[arg-type]
-            ok = math.isfinite(f)
-        except (TypeError, ValueError):
-            ok = False
-    if not ok:
-        raise RoadError(f"{cls}.{name} must be a finite number in m, got {v!r}")
-    return f
-
-
-def _length(cls: str, name: str, v: object) -> float:
-    f = _number(cls, name, v)
-    if f <= 0.0:
-        raise RoadError(f"{cls}.{name} must be a finite number > 0 m, got {v!r}")
-    return f
-
-
-def _height(cls: str, name: str, v: object, *, signed: bool = False) -> float:
-    f = _number(cls, name, v)
-    if signed and f == 0.0:
-        raise RoadError(f"{cls}.{name} must be a finite nonzero number in m, got {v!r}")
-    if not signed and f <= 0.0:
-        raise RoadError(f"{cls}.{name} must be a finite number > 0 m, got {v!r}")
-    if abs(f) > MAX_EVENT_HEIGHT_M:
-        raise RoadError(f"{cls}.{name} {v!r} m exceeds the plausibility limit "
-                        f"{MAX_EVENT_HEIGHT_M:g} m (is it in mm?)")
-    return f
-
-
-def _set(obj: object, **values: object) -> None:
-    for k, v in values.items():
-        object.__setattr__(obj, k, v)
 
 
 # ----------------------------------------------------------------------------- events
@@ -220,13 +190,8 @@ class SpeedHump:
             ramp = self.ramp_m
             out[inside] = h * np.minimum(np.minimum(si / ramp, (length - si) / ramp), 1.0)
         else:
-            out[inside] = h * _raised_cosine(si, length)
+            out[inside] = h * raised_cosine(si, length)
         return out
-
-
-def _raised_cosine(s: np.ndarray, length_m: float) -> np.ndarray:
-    """``(1 - cos(2 pi s / L)) / 2`` [-]: 0 at both ends with zero slope, 1 at s = L/2."""
-    return 0.5 * (1.0 - np.cos((_TWO_PI / length_m) * s))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -269,7 +234,7 @@ class Pothole:
         out = np.zeros(x.shape)
         s = x - self.at_m
         inside = (s > 0.0) & (s < self.length_m)
-        out[inside] = -self.depth_m * _raised_cosine(s[inside], self.length_m)
+        out[inside] = -self.depth_m * raised_cosine(s[inside], self.length_m)
         return out
 
 
@@ -320,8 +285,9 @@ class Step:
 
 
 #: Any road event.
-RoadEvent = Union[SpeedHump, Pothole, Step]
-_EVENT_TYPES = (SpeedHump, Pothole, Step)
+RoadEvent = Union[SpeedHump, Pothole, Step, Grade, Hill]
+_EVENT_TYPES = (SpeedHump, Pothole, Step, Grade, Hill)
+_TYPE_NAMES = "SpeedHump, Pothole, Step, Grade or Hill"
 
 
 def event_elevation(events: Iterable[RoadEvent], x_m: np.ndarray | float) -> np.ndarray:
@@ -329,7 +295,7 @@ def event_elevation(events: Iterable[RoadEvent], x_m: np.ndarray | float) -> np.
 
     Parameters
     ----------
-    events : iterable of SpeedHump, Pothole or Step
+    events : iterable of SpeedHump, Pothole, Step, Grade or Hill
         The events, summed in the order given (none: zeros).
     x_m : array_like, any shape
         Distances along the road [m], finite.
@@ -351,8 +317,7 @@ def event_elevation(events: Iterable[RoadEvent], x_m: np.ndarray | float) -> np.
     out = np.zeros(x.shape)
     for ev in events:
         if not isinstance(ev, _EVENT_TYPES):
-            raise RoadError(f"road events must be SpeedHump, Pothole or Step, got "
-                            f"{type(ev).__name__}")
+            raise RoadError(f"road events must be {_TYPE_NAMES}, got {type(ev).__name__}")
         out += ev.elevation_m(x)
     return out
 
@@ -363,9 +328,13 @@ _KEYS: dict[str, dict[str, tuple[str, bool]]] = {
     "hump": {"h": ("height_m", True), "l": ("length_m", True), "p": ("plateau_m", False)},
     "pothole": {"d": ("depth_m", True), "l": ("length_m", True)},
     "step": {"h": ("height_m", True), "r": ("ramp_m", False)},
+    "grade": {"pct": ("percent", True), "len": ("length_m", False), "r": ("ramp_m", False)},
+    "hill": {"h": ("height_m", True), "l": ("length_m", True)},
 }
 _EXAMPLE = {"hump": "hump:circular:h=0.075,l=3.7@100", "pothole": "pothole:d=0.05,l=0.6@120",
-            "step": "step:h=0.03@300"}
+            "step": "step:h=0.03@300", "grade": "grade:pct=6@200,len=300",
+            "hill": "hill:h=12,l=600@100"}
+_CLASSES = {"pothole": Pothole, "step": Step, "grade": Grade, "hill": Hill}
 
 
 def _keys_text(kind: str) -> str:
@@ -383,7 +352,7 @@ def parse_event(spec: str) -> RoadEvent:
 
     Returns
     -------
-    SpeedHump, Pothole or Step
+    SpeedHump, Pothole, Step, Grade or Hill
 
     Raises
     ------
@@ -401,12 +370,16 @@ def parse_event(spec: str) -> RoadEvent:
     if not sep:
         example = _EXAMPLE.get(text.split(":")[0].strip().lower(), _EXAMPLE["hump"])
         raise fail(f"missing '@AT' (the start distance in m), e.g. {example}")
+    # keys may also follow the distance: grade:pct=6@200,len=300
+    at_text, *after = at_text.split(",")
     try:
         at = float(at_text)
     except ValueError:
         raise fail(f"start distance {at_text.strip()!r} after '@' is not a number "
                    "(m)") from None
     parts = [p.strip() for p in body.split(":")]
+    if after:
+        parts[-1] = ",".join([parts[-1], *after])
     kind = parts[0].lower()
     if kind not in _KEYS:
         raise fail(f"unknown kind {parts[0]!r} (kinds: {', '.join(EVENT_KINDS)})")
@@ -446,9 +419,7 @@ def parse_event(spec: str) -> RoadEvent:
     try:
         if kind == "hump":
             return SpeedHump(at_m=at, profile=profile, **values)  # type: ignore[arg-type]
-        if kind == "pothole":
-            return Pothole(at_m=at, **values)
-        return Step(at_m=at, **values)
+        return _CLASSES[kind](at_m=at, **values)
     except RoadError as exc:
         raise fail(str(exc)) from None
 
@@ -460,7 +431,7 @@ def parse_events(specs: str | RoadEvent | Iterable[str | RoadEvent] | None
 
     Returns
     -------
-    tuple of SpeedHump, Pothole or Step
+    tuple of SpeedHump, Pothole, Step, Grade or Hill
 
     Raises
     ------
@@ -474,7 +445,7 @@ def parse_events(specs: str | RoadEvent | Iterable[str | RoadEvent] | None
     try:
         items = list(specs)  # type: ignore[arg-type]
     except TypeError:
-        raise RoadError(f"road events must be specs or SpeedHump, Pothole, Step objects, got "
+        raise RoadError(f"road events must be specs or {_TYPE_NAMES} objects, got "
                         f"{type(specs).__name__}") from None
     out: list[RoadEvent] = []
     for item in items:
@@ -483,8 +454,8 @@ def parse_events(specs: str | RoadEvent | Iterable[str | RoadEvent] | None
         elif isinstance(item, str):
             out.extend(parse_event(s) for s in item.split(";") if s.strip())
         else:
-            raise RoadError(f"road events must be specs or SpeedHump, Pothole, Step objects, "
-                            f"got {type(item).__name__}")
+            raise RoadError(f"road events must be specs or {_TYPE_NAMES} objects, got "
+                            f"{type(item).__name__}")
     return tuple(out)
 
 
@@ -510,6 +481,11 @@ def format_event(ev: RoadEvent) -> str:
     if isinstance(ev, Step):
         ramp = f",r={_num(ev.ramp_m)}" if ev.ramp_m else ""
         return f"step:h={_num(ev.height_m)}{ramp}@{_num(ev.at_m)}"
+    if isinstance(ev, Grade):
+        return (f"grade:pct={_num(ev.percent)},len={_num(ev.length_m)},r={_num(ev.ramp_m)}"
+                f"@{_num(ev.at_m)}")
+    if isinstance(ev, Hill):
+        return f"hill:h={_num(ev.height_m)},l={_num(ev.length_m)}@{_num(ev.at_m)}"
     raise RoadError(f"not a road event: {type(ev).__name__}")
 
 
