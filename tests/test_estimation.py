@@ -125,8 +125,13 @@ def test_accelerometer_offsets_are_absorbed_by_the_bias_states():
     np.testing.assert_allclose(tr.x_hat[-1, 9:], [0.1, 0.1], rtol=0.1)
     nob = design_kalman(accel_bias_drift_m_s2_sqrt_s=0.0)
     assert nob.n_states == 9
-    tr0 = simulate_estimated(MODEL, nob, LQR, z, noise=False, bias=[0.1, 0.0, 0.1])
-    assert np.max(np.abs(tr0.x[-5000:, 0] - tr0.x[-5000:, 2])) > 0.02
+    absolute = make_controller("lqr", level_corner_hz=0.0)    # the gain on absolute heights
+    tr0 = simulate_estimated(MODEL, nob, absolute, z, noise=False, bias=[0.1, 0.0, 0.1])
+    pushed = np.max(np.abs(tr0.x[-5000:, 0] - tr0.x[-5000:, 2]))
+    assert pushed > 0.02
+    # the road-level reference takes the drifting level out, but not the velocity bias
+    tr1 = simulate_estimated(MODEL, nob, LQR, z, noise=False, bias=[0.1, 0.0, 0.1])
+    assert 2e-3 < np.max(np.abs(tr1.x[-5000:, 0] - tr1.x[-5000:, 2])) < pushed / 2
 
 
 # ----------------------------------------------------------------------------- Riccati
@@ -320,7 +325,7 @@ def test_stroke_guard_acts_on_the_estimated_stroke(kf_b100):
     g.stroke_limit_m = 0.006
     assert g.step(kd.C @ x0) < 0.45
     g.stroke_limit_m = 0                                   # an int is stored as a float
-    assert type(g.stroke_limit_m) is float and type(g.kernel_args()[7]) is float
+    assert type(g.stroke_limit_m) is float and type(g.kernel_args()[11]) is float
     with pytest.raises(EstimatorError, match="stroke_taper must be"):
         g.stroke_taper = math.nan
     assert g.stroke_taper == 0.8
@@ -337,7 +342,8 @@ def test_a_redesign_reaches_the_filter_through_set_gain(kf_b100):
     y = np.ascontiguousarray(kd.C @ x0)
     K1 = gain_on_estimate(LQR, kd.n_states)
     K2 = gain_on_estimate(design_lqg(), kd.n_states)
-    kf = SteadyStateKalman(kd, LQR, x_hat0=x0, stroke_limit_m=0.0)
+    from seat_control.level import OFF
+    kf = SteadyStateKalman(kd, LQR, x_hat0=x0, stroke_limit_m=0.0, level=OFF)
     np.testing.assert_array_equal(kf.K, K1)
     u1 = kf.step(y)
     assert u1 == pytest.approx(saturate(-float(K1 @ kf.x_filt)), abs=1e-12)

@@ -47,10 +47,13 @@ def test_an_age_applies_the_answer_to_that_older_state():
     age = np.zeros(len(z), np.int64)
     age[5000], age[5001], age[5002] = 1, 2, -1
     tr = simulate_with_ages(m, law, z, age, x0)
-    assert tr.u[5000] == law.command(tr.x[4999])
-    assert tr.u[5001] == law.command(tr.x[4999])
+    law.reset()                      # the law's answer to each state, in order (it has memory:
+    fresh = [law.command(x) for x in tr.x]       # the road level it tracks)
+    assert tr.u[5000] == fresh[4999]
+    assert tr.u[5001] == fresh[4999]
     assert tr.u[5002] == 0.0
-    assert tr.u[5003] == law.command(tr.x[5003])
+    assert tr.u[5003] == fresh[5003]
+    assert tr.u[4999] == fresh[4999] and tr.u[5000] != fresh[5000]
 
 
 def test_wrong_length_of_ages_is_refused():

@@ -42,7 +42,7 @@ def test_closed_loop_is_stable_for_both_gains():
 
 
 def test_controller_presets():
-    assert set(CONTROLLERS) == {"lqr", "lqr-paper", "mpc", "pid", "skyhook", "passive"}
+    assert set(CONTROLLERS) == {"lqr", "lqr-paper", "mpc", "pid", "skyhook", "lqg", "passive"}
     assert not make_controller("passive").active
     np.testing.assert_array_equal(make_controller("lqr-paper").K, PAPER_K)
     sky = make_controller("skyhook", skyhook_c=1300.0)

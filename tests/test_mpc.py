@@ -179,9 +179,11 @@ def test_with_the_kalman_estimator_the_mpc_acts_on_the_estimate():
     from seatstack.study.estimation import estimated_drive
     tr = estimated_drive(Scenario(road_class="C", speed_kmh=60, controller="mpc",
                                   distance_m=20.0), noise=True)
-    law = MpcLaw(design_mpc())
+    from seat_control.level import LevelReference
+    law = MpcLaw(design_mpc(), level=LevelReference())     # the drive's law, from rest
     on_estimate = np.array([law.command(np.ascontiguousarray(xh[:7])) for xh in tr.x_hat])
     np.testing.assert_allclose(tr.u, on_estimate, rtol=1e-9, atol=1e-12)
+    law.reset()
     on_truth = np.array([law.command(np.ascontiguousarray(x)) for x in tr.x])
     assert np.max(np.abs(tr.u - on_truth)) > 1e-3          # the estimate is not the state
 

@@ -68,8 +68,8 @@ def test_core_module_imports_no_ros():
 
 def test_p_on_velocity_is_the_skyhook_state_feedback(model):
     c = 1500.0                                            # N s/m
-    law = PidLaw(gains(kp=c), KA)
-    sky = make_controller("skyhook", skyhook_c=c)
+    law = PidLaw(gains(kp=c), KA)                         # on the absolute state
+    sky = make_controller("skyhook", skyhook_c=c, level_corner_hz=0.0)
     rng = np.random.default_rng(0)
     for _ in range(100):
         x = rng.normal(scale=[0.01, 0.3, 0.01, 0.3, 0.01, 0.3, 200.0])
@@ -84,6 +84,15 @@ def test_p_on_velocity_is_the_skyhook_state_feedback(model):
     b = simulate(model, sky, z, equilibrium_state(z[0]))
     np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-12)
     np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-12)
+    # ... and so they are on the state relative to the road level (the defaults)
+    from seat_control.level import LevelReference
+    law = PidLaw(gains(kp=c), KA, level=LevelReference())
+    sky = make_controller("skyhook", skyhook_c=c)
+    a = simulate_pid(model, law, z, equilibrium_state(z[0]))
+    b = simulate(model, sky, z, equilibrium_state(z[0]))
+    np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-12)
+    assert np.max(np.abs(a.u - simulate(model, make_controller(
+        "skyhook", skyhook_c=c, level_corner_hz=0.0), z, equilibrium_state(z[0])).u)) > 1e-4
 
 
 def test_integrator_step_response_is_the_ramp_until_it_clamps():

@@ -20,7 +20,7 @@ SEATSTACK = [sys.executable, "-m", "seatstack.cli"]
 def test_compiled_closed_loop_equals_plain_python_reference(name):
     zeta = road_samples(Scenario(road_class="D", speed_kmh=60, distance_m=60))
     m = discretize(TABLE1, 1e-3)
-    law = make_controller(name)
+    law = make_controller(name, level_corner_hz=0.0)      # the reference: absolute state
     a = simulate(m, law, zeta)
     b = simulate_reference_python(m, law, zeta)
     np.testing.assert_allclose(a.x, b.x, rtol=1e-9, atol=1e-12)

@@ -1,7 +1,8 @@
 """Closed-loop simulation of the plant under a saturated state feedback (offline engine).
 
 Timing matches the simulator node: at step k the state x[k] is measured, the command
-u[k] = sat(-K x[k]) is computed and held over [t_k, t_k+1), and
+u[k] = sat(-K x_rel[k]) is computed (x_rel: relative to the tracked road level, see
+:mod:`seat_control.level`; the absolute x for ``lqr-paper``) and held over [t_k, t_k+1), and
 ``x[k+1] = Ad x[k] + Bd u[k] + Hd zeta[k]``. Exact (no linearisation of the saturation).
 """
 from __future__ import annotations
@@ -14,7 +15,8 @@ from numba import njit
 from seat_sim.discrete import DiscreteModel
 from seat_sim.kernels import plant_step, seat_acceleration
 
-from .controllers import StateFeedback, feedback_command, stroke_guard
+from .feedback import StateFeedback, level_feedback, stroke_guard
+from .level import level_state
 
 __all__ = ["Trajectory", "simulate", "simulate_stepwise", "simulate_with_ages",
            "simulate_reference_python", "trajectory_buffers"]
@@ -35,14 +37,15 @@ class Trajectory(NamedTuple):
 
 
 @njit(cache=True)
-def _run(Ad, Bd, Hd, Ca, K, stroke_limit_m, stroke_taper, zeta, x0, X, U, ACC):
+def _run(Ad, Bd, Hd, Ca, K, Af, Bf, s, stroke_limit_m, stroke_taper, zeta, x0, X, U, ACC):
     n = zeta.shape[0]
     x = x0.copy()
     nxt = np.empty_like(x)
+    xc = np.empty_like(x)
     for k in range(n):
         X[k, :] = x
         ACC[k] = seat_acceleration(Ca, x)
-        u = feedback_command(K, x, stroke_limit_m, stroke_taper)
+        u = level_feedback(K, Af, Bf, s, x, xc, stroke_limit_m, stroke_taper)
         U[k] = u
         plant_step(Ad, Bd, Hd, x, u, zeta[k], nxt)
         x, nxt = nxt, x
@@ -73,6 +76,7 @@ def simulate(model: DiscreteModel, law, zeta_m: np.ndarray,
         return simulate_stepwise(model, law, zeta_m, x0)
     zeta, X, U, ACC, x0 = trajectory_buffers(zeta_m, x0)
     _run(model.Ad, model.Bd, model.Hd, model.Ca, np.ascontiguousarray(law.K, dtype=float),
+         law.level_Af, law.level_Bf, level_state(law.level),
          float(law.stroke_limit_m), float(law.stroke_taper), zeta, x0, X, U, ACC)
     return Trajectory(X, U, ACC, zeta, model.dt_s)
 
@@ -100,17 +104,21 @@ def simulate_stepwise(model: DiscreteModel, law, zeta_m: np.ndarray,
 
 
 @njit(cache=True)
-def _run_ages(Ad, Bd, Hd, Ca, K, stroke_limit_m, stroke_taper, zeta, x0, age, X, U, ACC):
+def _run_ages(Ad, Bd, Hd, Ca, K, Af, Bf, s, stroke_limit_m, stroke_taper, zeta, x0, age, X,
+              U, ACC):
     n = zeta.shape[0]
     X[0, :] = x0
+    xc = np.empty_like(x0)
+    fresh = np.empty(n)          # the law's answer to each state, in order
     for k in range(n):
         x = X[k]
         ACC[k] = seat_acceleration(Ca, x)
+        fresh[k] = level_feedback(K, Af, Bf, s, x, xc, stroke_limit_m, stroke_taper)
         a = age[k]
         if a < 0 or a > k:
             u = 0.0
         else:
-            u = feedback_command(K, X[k - a], stroke_limit_m, stroke_taper)
+            u = fresh[k - a]
         U[k] = u
         if k + 1 < n:
             plant_step(Ad, Bd, Hd, x, u, zeta[k], X[k + 1])
@@ -124,7 +132,9 @@ def simulate_with_ages(model: DiscreteModel, law: StateFeedback, zeta_m: np.ndar
     the plant held the answer to a state ``a`` steps old (missed deadlines); -1 = u = 0
     (fail-passive, or no command yet). This is what the simulator node does with the
     commands that reach it, so replaying the ages of its ``/seat/applied`` record reproduces
-    a real-time drive, and random ages show what missed deadlines cost.
+    a real-time drive, and random ages show what missed deadlines cost. With the level
+    reference on, the law is the controller's that saw every state (as it does when it keeps
+    up: the states it does not answer step its level filter too).
     """
     zeta = np.ascontiguousarray(zeta_m, dtype=float)
     n = zeta.shape[0]
@@ -136,16 +146,21 @@ def simulate_with_ages(model: DiscreteModel, law: StateFeedback, zeta_m: np.ndar
     ACC = np.empty(n)
     x0 = np.zeros(7) if x0 is None else np.ascontiguousarray(x0, dtype=float)
     _run_ages(model.Ad, model.Bd, model.Hd, model.Ca, np.ascontiguousarray(law.K, dtype=float),
+              law.level_Af, law.level_Bf, level_state(law.level),
               float(law.stroke_limit_m), float(law.stroke_taper), zeta, x0, age, X, U, ACC)
     return Trajectory(X, U, ACC, zeta, model.dt_s)
 
 
 def simulate_reference_python(model: DiscreteModel, law: StateFeedback, zeta_m: np.ndarray):
-    """Plain-Python, one-sample-at-a-time reference of :func:`simulate` (for benchmarks/tests).
+    """Plain-Python, one-sample-at-a-time reference of :func:`simulate` (for benchmarks/tests)
+    for a law on the absolute state (level reference off).
 
     Returns the same :class:`Trajectory`; it uses numpy matrix products, not the kernels
     (the stroke guard, an elementwise rule, is shared).
     """
+    if law.level.active:
+        raise ValueError("simulate_reference_python: only a law on the absolute state "
+                         "(level reference off)")
     n = len(zeta_m)
     X = np.empty((n, 7))
     U = np.empty(n)

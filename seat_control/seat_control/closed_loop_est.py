@@ -23,7 +23,7 @@ from seat_sim.discrete import DiscreteModel
 from seat_sim.kernels import plant_step, seat_acceleration
 
 from .errors import EstimatorError
-from .estimation import KalmanDesign, gain_on_estimate, kf_step, measurement_matrix
+from .estimation import KalmanDesign, gain_on_estimate, kf_step_level, measurement_matrix
 from .kalman import SteadyStateKalman
 
 __all__ = ["EstimatedTrajectory", "simulate_estimated", "measurement_noise",
@@ -49,9 +49,9 @@ class EstimatedTrajectory(NamedTuple):
 
 
 @njit(cache=True)
-def _run(Ad, Bd, Hd, Ca, Cm, A, B, C, M, K, x_pred, x_filt, stroke_limit_m, stroke_taper,
-         zeta, x0, V, X, U, ACC, XH, Y):
-    # A .. stroke_taper: SteadyStateKalman.kernel_args(), x_pred and x_filt stepped in place
+def _run(Ad, Bd, Hd, Ca, Cm, A, B, C, M, K, Af, Bf, s, xc, x_pred, x_filt, stroke_limit_m,
+         stroke_taper, zeta, x0, V, X, U, ACC, XH, Y):
+    # A .. stroke_taper: SteadyStateKalman.kernel_args(), x_pred, x_filt, s stepped in place
     n = zeta.shape[0]
     nx = x0.shape[0]
     m = Cm.shape[0]
@@ -67,7 +67,8 @@ def _run(Ad, Bd, Hd, Ca, Cm, A, B, C, M, K, x_pred, x_filt, stroke_limit_m, stro
                 acc += Cm[i, j] * x[j]
             y[i] = acc
         Y[k, :] = y
-        u = kf_step(A, B, C, M, K, x_pred, y, x_filt, stroke_limit_m, stroke_taper)
+        u = kf_step_level(A, B, C, M, K, Af, Bf, s, xc, x_pred, y, x_filt, stroke_limit_m,
+                          stroke_taper)
         XH[k, :] = x_filt
         U[k] = u
         plant_step(Ad, Bd, Hd, x, u, zeta[k], nxt)
@@ -92,7 +93,7 @@ def simulate_estimated(model: DiscreteModel, design: KalmanDesign, K, zeta_m: np
                        x0: np.ndarray | None = None, *, seed: int | Sequence[int] = 0,
                        noise: bool = True, bias: np.ndarray | None = None,
                        x_hat0: np.ndarray | None = None, stroke_limit_m: float = 0.05,
-                       stroke_taper: float = 0.8) -> EstimatedTrajectory:
+                       stroke_taper: float = 0.8, level=None) -> EstimatedTrajectory:
     """Simulate a saturated feedback on the Kalman estimate, with sensor noise.
 
     Parameters
@@ -121,6 +122,10 @@ def simulate_estimated(model: DiscreteModel, design: KalmanDesign, K, zeta_m: np
     stroke_limit_m, stroke_taper : float, keyword
         The stroke guard on the estimated stroke (:class:`~seat_control.kalman.SteadyStateKalman`);
         the defaults are the controller node's.
+    level : LevelReference, keyword
+        The road-level reference of a gain law on the estimate (default: ``K``'s own, if it
+        is a :class:`~seat_control.feedback.StateFeedback`, else off). A stepwise law brings
+        its own (on the estimate of the 7 plant states).
 
     Returns
     -------
@@ -138,9 +143,9 @@ def simulate_estimated(model: DiscreteModel, design: KalmanDesign, K, zeta_m: np
         raise EstimatorError(f"x_hat0 must have shape ({design.n_states},), got "
                              f"{np.shape(x_hat0)}")
     law = K if _is_stepwise(K) else None    # the MPC or the PID: u = law.command(x_hat[:7])
-    kf = SteadyStateKalman(design, law.K if law is not None else K,
+    kf = SteadyStateKalman(design, getattr(law, "K", None) if law is not None else K,
                            stroke_limit_m=stroke_limit_m, stroke_taper=stroke_taper,
-                           x_hat0=x_hat0)
+                           x_hat0=x_hat0, level=level)
     Cm = np.ascontiguousarray(measurement_matrix(model.params, design.sensors))
     V = measurement_noise(design, n, seed, noise)
     if bias is not None:
@@ -164,7 +169,7 @@ def simulate_estimated(model: DiscreteModel, design: KalmanDesign, K, zeta_m: np
 
 def _is_stepwise(K) -> bool:
     """A law object with its own computation (``command(x)``), not a gain."""
-    from .controllers import StateFeedback
+    from .feedback import StateFeedback
     return hasattr(K, "command") and not isinstance(K, StateFeedback)
 
 

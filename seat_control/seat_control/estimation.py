@@ -88,7 +88,7 @@ from seat_sim.model import FA, N_STATES, STATE_NAMES, STATE_UNITS, Z1, Z1D, Z2, 
 from seat_sim.model import continuous_model
 from seat_sim.params import TABLE1, BusSeatParams
 
-from .controllers import feedback_command
+from .feedback import feedback_command, level_feedback
 from .errors import EstimatorError
 from .lqr import PAPER_WEIGHTS, BrysonWeights
 
@@ -101,7 +101,8 @@ __all__ = [
     "KalmanDesign", "design_kalman", "ObservabilityReport", "observability",
     "covariance_history", "RELATIVE_NAMES", "relative_coordinates", "relative_model",
     "LQGDesign", "LQG_WEIGHTS", "design_lqg", "gain_on_estimate",
-    "kf_update", "kf_predict", "kf_step", "run_filter", "filter_record", "warm_up",
+    "kf_update", "kf_predict", "kf_step", "kf_step_level", "run_filter", "filter_record",
+    "warm_up",
 ]
 
 #: Number of physical estimator states: the 7 plant states, the road elevation and the force
@@ -891,11 +892,13 @@ def gain_on_estimate(K, n: int = N_EST) -> np.ndarray:
 
     ``K`` may be a (7,) plant-state gain (e.g. ``StateFeedback.K`` of the paper's LQR), a (9,)
     gain on the physical estimator states (e.g. :attr:`LQGDesign.K_est`), an (n,) gain, an
-    :class:`LQGDesign`, or any object with a ``K`` attribute. Missing entries (road, Fd,
-    biases) get gain 0.
+    :class:`LQGDesign`, or any object with a ``K`` attribute (its ``K_estimate`` instead, if
+    it has one: the ``lqg`` law). Missing entries (road, Fd, biases) get gain 0.
     """
     if isinstance(K, LQGDesign):
         K = K.K_est
+    elif getattr(K, "K_estimate", None) is not None:    # a law's own gain on the estimate
+        K = K.K_estimate
     elif hasattr(K, "K"):
         K = K.K
     Kv = np.asarray(K, dtype=float).reshape(-1)
@@ -993,6 +996,21 @@ def kf_step(A, B, C, M, K, x_pred, y, x_filt, stroke_limit_m=0.05, stroke_taper=
 
 
 @njit(cache=True)
+def kf_step_level(A, B, C, M, K, Af, Bf, s, xc, x_pred, y, x_filt, stroke_limit_m=0.05,
+                  stroke_taper=0.8):
+    """:func:`kf_step` with the law on the estimate relative to the tracked road level:
+    ``u = guard(sat(-K xc))``, ``xc`` (n,) the estimate relative to the level filter
+    ``(Af, Bf, s)`` (:func:`seat_control.level.level_relative`, which it steps). Returns u."""
+    if K.shape[0] != x_pred.shape[0] or xc.shape[0] != x_pred.shape[0]:
+        raise EstimatorError("kf_step_level: K and xc must have one entry per estimator "
+                             "state (n,)")
+    kf_update(C, M, x_pred, y, x_filt)
+    u = level_feedback(K, Af, Bf, s, x_filt, xc, stroke_limit_m, stroke_taper)
+    kf_predict(A, B, x_filt, u, x_pred)
+    return u
+
+
+@njit(cache=True)
 def run_filter(A, B, C, M, Y, U, x_pred0, X_filt):
     """Filter a record: Y (N, m) measurements, U (N,) applied commands -> X_filt (N, n)."""
     x_pred = x_pred0.copy()
@@ -1049,5 +1067,7 @@ def warm_up() -> None:
     xp = np.zeros(n)
     xf = np.zeros(n)
     kf_step(A, b, C, M, b, xp, np.zeros(m), xf)
+    kf_step_level(A, b, C, M, b, np.zeros((2, 2)), np.zeros(2), np.array([0.0, 0.0, -1.0]),
+                  np.zeros(n), xp, np.zeros(m), xf)
     run_filter(A, b, C, M, np.zeros((1, m)), np.zeros(1), xp, np.zeros((1, n)))
 

@@ -6,8 +6,11 @@ the gain on the estimate, the stroke guard and the filter's state, and steps the
 compiled kernel, :func:`~seat_control.estimation.kf_step`::
 
     x_filt = x_pred + M (y - C x_pred)                         # update(y)
-    u      = guard(sat(-K x_filt))                             # the full-state law's guard
+    u      = guard(sat(-K (x_filt - level)))                   # the full-state law's guard
     x_pred = A x_filt + B u                                    # predict(u)
+
+where ``level`` is the road-level reference of the law (:mod:`seat_control.level`; off for
+the paper's law) tracked on the estimate.
 
 The controller node calls :meth:`SteadyStateKalman.step` once per state; the offline closed
 loop (:func:`seat_control.closed_loop_est.simulate_estimated`) passes the same object's
@@ -24,9 +27,11 @@ import math
 
 import numpy as np
 
-from .controllers import feedback_command
 from .errors import EstimatorError
-from .estimation import KalmanDesign, gain_on_estimate, kf_predict, kf_step, kf_update
+from .estimation import (KalmanDesign, gain_on_estimate, kf_predict, kf_step, kf_step_level,
+                         kf_update)
+from .feedback import level_feedback
+from .level import OFF, LevelReference, level_relative, level_state
 
 __all__ = ["SteadyStateKalman", "MeasurementMatcher"]
 
@@ -58,6 +63,9 @@ class SteadyStateKalman:
         stored as float): a change takes effect at the next :meth:`step`.
     x_hat0 : (n,) array_like, keyword
         Prior estimate x_hat[0|-1]; default ``design.initial_estimate()`` (at rest, level 0).
+    level : LevelReference, keyword
+        The road-level reference of the law on the estimate (default: the level of ``K`` if
+        it is a law with one, else off); :meth:`set_level` changes it.
 
     Attributes
     ----------
@@ -79,7 +87,8 @@ class SteadyStateKalman:
     """
 
     def __init__(self, design: KalmanDesign, K=None, *, stroke_limit_m: float = 0.05,
-                 stroke_taper: float = 0.8, x_hat0=None) -> None:
+                 stroke_taper: float = 0.8, x_hat0=None,
+                 level: LevelReference | None = None) -> None:
         if not isinstance(design, KalmanDesign):
             raise EstimatorError(f"design must be a KalmanDesign, got {type(design).__name__}")
         self.design = design
@@ -95,6 +104,8 @@ class SteadyStateKalman:
         self.stroke_taper = stroke_taper
         self.x_pred = np.zeros(n)
         self.x_filt = np.zeros(n)
+        self._xc = np.zeros(n)
+        self.set_level(getattr(K, "level", OFF) if level is None else level)
         self.reset(x_hat0)
 
     # ------------------------------------------------------------------ sizes and gain
@@ -143,9 +154,18 @@ class SteadyStateKalman:
         """
         self._K = np.array(gain_on_estimate(K, self.A.shape[0]), dtype=float, order="C")
 
+    def set_level(self, level: LevelReference) -> None:
+        """Use the road-level reference ``level`` from the next step on (restarted)."""
+        if not isinstance(level, LevelReference):
+            raise EstimatorError(f"level must be a LevelReference, got {type(level).__name__}")
+        Af, Bf = level.matrices()
+        self.level = level
+        self.level_Af, self.level_Bf = Af, Bf
+        self.level_s = level_state(level)
+
     def reset(self, x_hat0=None) -> None:
         """Restart from the prior ``x_hat0`` (default ``design.initial_estimate()``), in
-        place; x_filt is set to the same prior."""
+        place; x_filt is set to the same prior; the level reference restarts."""
         x0 = (self.design.initial_estimate() if x_hat0 is None
               else np.asarray(x_hat0, dtype=float))
         if x0.shape != (self.n_states,) or not np.all(np.isfinite(x0)):
@@ -153,6 +173,7 @@ class SteadyStateKalman:
                                  f"{x0.shape}")
         self.x_pred[:] = x0
         self.x_filt[:] = x0
+        self.level_s[:] = level_state(self.level)
 
     # ------------------------------------------------------------------ the filter
     def update(self, y: np.ndarray) -> np.ndarray:
@@ -167,27 +188,41 @@ class SteadyStateKalman:
         kf_predict(self.A, self.B, self.x_filt, u, self.x_pred)
 
     def step(self, y: np.ndarray) -> float:
-        """One control tick: update with ``y``, ``u = guard(sat(-K x_filt))``, predict with
-        ``u``. Returns u in [-1, 1] (a NaN estimate gives 0, fail-passive)."""
-        return kf_step(self.A, self.B, self.C, self.M, self._K, self.x_pred, y, self.x_filt,
-                       self._limit, self._taper)
+        """One control tick: update with ``y``, ``u = guard(sat(-K (x_filt - level)))``,
+        predict with ``u``. Returns u in [-1, 1] (a NaN estimate gives 0, fail-passive)."""
+        return kf_step_level(self.A, self.B, self.C, self.M, self._K, self.level_Af,
+                             self.level_Bf, self.level_s, self._xc, self.x_pred, y,
+                             self.x_filt, self._limit, self._taper)
 
     def command(self) -> float:
-        """The command :meth:`step` would give on the current ``x_filt`` (no state change)."""
-        return float(feedback_command(self._K, self.x_filt, self._limit, self._taper))
+        """The law on the current ``x_filt`` relative to the road level, stepping the level
+        reference: :meth:`update`, :meth:`command`, :meth:`predict` is :meth:`step`."""
+        return float(level_feedback(self._K, self.level_Af, self.level_Bf, self.level_s,
+                                    self.x_filt, self._xc, self._limit, self._taper))
+
+    def skip(self, y: np.ndarray, u_held: float) -> None:
+        """A tick whose command is not sent (the loop fell behind): update with ``y``, step
+        the level reference on the estimate, predict with the command the plant held."""
+        kf_update(self.C, self.M, self.x_pred, y, self.x_filt)
+        level_relative(self.level_Af, self.level_Bf, self.level_s, self.x_filt, self._xc)
+        kf_predict(self.A, self.B, self.x_filt, u_held, self.x_pred)
 
     def kernel_args(self) -> tuple:
-        """``(A, B, C, M, K, x_pred, x_filt, stroke_limit_m, stroke_taper)``: what a compiled
-        loop passes to :func:`~seat_control.estimation.kf_step` (with its ``y`` between
-        ``x_pred`` and ``x_filt``) to step this filter in place, as :meth:`step` does."""
-        return (self.A, self.B, self.C, self.M, self._K, self.x_pred, self.x_filt,
-                self._limit, self._taper)
+        """``(A, B, C, M, K, Af, Bf, s, xc, x_pred, x_filt, stroke_limit_m, stroke_taper)``:
+        what a compiled loop passes to :func:`~seat_control.estimation.kf_step_level` (with
+        its ``y`` between ``x_pred`` and ``x_filt``) to step this filter in place, as
+        :meth:`step` does."""
+        return (self.A, self.B, self.C, self.M, self._K, self.level_Af, self.level_Bf,
+                self.level_s, self._xc, self.x_pred, self.x_filt, self._limit, self._taper)
 
     def warm_up(self) -> None:
         """Compile (or load from the cache) the kernels for these arrays, on scratch copies
         of the state: call before entering a real-time loop."""
         xp, xf, y = self.x_pred.copy(), self.x_filt.copy(), np.zeros(self.n_outputs)
         kf_step(self.A, self.B, self.C, self.M, self._K, xp, y, xf, self._limit, self._taper)
+        kf_step_level(self.A, self.B, self.C, self.M, self._K, self.level_Af, self.level_Bf,
+                      self.level_s.copy(), self._xc.copy(), xp, y, xf, self._limit,
+                      self._taper)
         kf_update(self.C, self.M, xp, y, xf)
         kf_predict(self.A, self.B, xf, 0.0, xp)
         self.command()

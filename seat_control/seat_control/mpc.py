@@ -37,9 +37,10 @@ from scipy.linalg import expm
 from seat_sim.model import Z1, Z2, continuous_model
 from seat_sim.params import TABLE1, BusSeatParams
 
-from .controllers import StateFeedback, feedback_command, make_controller, saturate
 from .errors import DesignError
-from .lqr import PAPER_WEIGHTS, BrysonWeights
+from .feedback import StateFeedback, feedback_command, saturate
+from .level import OFF, LevelReference, level_relative, level_state
+from .lqr import PAPER_WEIGHTS, BrysonWeights, design_lqr
 
 __all__ = ["MpcSettings", "MpcDesign", "MpcLaw", "design_mpc", "discretize_cost",
            "DEFAULT_MPC"]
@@ -196,7 +197,7 @@ def design_mpc(p: BusSeatParams = TABLE1, w: BrysonWeights = PAPER_WEIGHTS,
     c[Z1], c[Z2] = 1.0, -1.0
     S = np.array([c @ Phi[j * n:(j + 1) * n] for j in range(1, N + 1)])
     G = np.array([c @ Gam[j * n:(j + 1) * n] for j in range(1, N + 1)])
-    K_lqr = make_controller("lqr", p, w).K
+    K_lqr = design_lqr(p, w).K
     return MpcDesign(s, Ad, Bd, Qd, Rd, Nd, P, Kd, H, 2.0 * Fu, S, G, K_lqr, p)
 
 
@@ -214,12 +215,16 @@ class MpcLaw:
 
     ``stroke_limit_m`` [m] may be changed at any time (it enters the bounds only); the
     fallback LQR command has the stroke guard at the same limit.
+
+    ``level``: the road-level reference (:mod:`seat_control.level`): the QP and the fallback
+    see the state relative to the tracked level (the prediction's road is that level).
     """
 
     name = "mpc"
     active = True
 
-    def __init__(self, design: MpcDesign, realtime: bool = False) -> None:
+    def __init__(self, design: MpcDesign, realtime: bool = False,
+                 level: LevelReference = OFF) -> None:
         import daqp
 
         self.design = design
@@ -255,6 +260,10 @@ class MpcLaw:
         self.last_slack_m = 0.0
         self.last_fallback = False               # the last command was the LQR's
         self._sx = np.zeros(N)
+        self.level = level
+        self.level_Af, self.level_Bf = level.matrices()
+        self.level_s = level_state(level)
+        self._xc = np.zeros(7)
 
     def stroke_bound_m(self) -> float:
         """The stroke the prediction keeps within [m]: ``stroke_limit_m - stroke_margin_m``,
@@ -264,7 +273,8 @@ class MpcLaw:
         return math.inf if lim <= 0 else lim - min(self.stroke_margin_m, 0.5 * lim)
 
     def reset(self) -> None:
-        """Forget the counters (a new drive)."""
+        """Forget the counters, restart the level reference (a new drive)."""
+        self.level_s[:] = level_state(self.level)
         self.solves = self.fallbacks = self.stroke_active = 0
         self.solve_s_max = 0.0
         self.solve_s[:] = 0.0
@@ -290,10 +300,14 @@ class MpcLaw:
 
     def command(self, x: np.ndarray) -> float:
         """u in [-1, 1] for state x (7,) [SI]; the LQR command if no optimum in time
-        (``last_fallback`` then says so)."""
+        (``last_fallback`` then says so). Steps the level reference."""
         self.last_fallback = False
         if not np.all(np.isfinite(x)):
             return 0.0
+        xc = self._xc
+        level_relative(self.level_Af, self.level_Bf, self.level_s,
+                       np.ascontiguousarray(x, dtype=float), xc)
+        x = xc
         t0 = time.perf_counter()
         z, _fval, flag, _info = self._solve(x)
         dt = time.perf_counter() - t0

@@ -91,8 +91,9 @@ from seat_sim.kernels import plant_step, seat_acceleration
 from seat_sim.params import TABLE1, BusSeatParams
 
 from .closed_loop import Trajectory, trajectory_buffers
-from .controllers import saturate, stroke_guard
 from .errors import DesignError
+from .feedback import saturate, stroke_guard
+from .level import OFF, LevelReference, level_relative, level_state
 
 __all__ = [
     "PidGains", "PidLaw", "make_pid", "pid_step", "simulate_pid",
@@ -199,7 +200,8 @@ class PidLaw:
 
     def __init__(self, gains: PidGains, ka_n: float, dt_s: float = 1e-3,
                  stroke_limit_m: float = DEFAULT_STROKE_LIMIT_M,
-                 stroke_taper: float = DEFAULT_STROKE_TAPER) -> None:
+                 stroke_taper: float = DEFAULT_STROKE_TAPER,
+                 level: LevelReference = OFF) -> None:
         g = PidGains(*gains)
         g = PidGains(_check("kp_n_s_per_m", g.kp_n_s_per_m), _check("ki_n_per_m", g.ki_n_per_m),
                      _check("kd_kg", g.kd_kg),
@@ -213,6 +215,10 @@ class PidLaw:
         self._lam = math.exp(-self.dt_s / g.leak_s)
         self._alpha = math.exp(-self.dt_s / g.deriv_filter_s) if g.deriv_filter_s > 0 else 0.0
         self.state = np.zeros(3)
+        self.level = level
+        self.level_Af, self.level_Bf = level.matrices()
+        self.level_s = level_state(level)
+        self._xc = np.zeros(7)
         self.reset()
 
     def compiled_loop(self, model, zeta_m: np.ndarray,
@@ -222,9 +228,10 @@ class PidLaw:
         return simulate_pid(model, self, zeta_m, x0)
 
     def reset(self) -> None:
-        """Zero the integrator and the derivative filter, forget the previous error (a new
-        drive)."""
+        """Zero the integrator and the derivative filter, forget the previous error, restart
+        the level reference (a new drive)."""
         self.state[:] = (0.0, 0.0, math.nan)
+        self.level_s[:] = level_state(self.level)
 
     def _args(self):
         g = self.gains
@@ -232,11 +239,13 @@ class PidLaw:
                 1.0 / self.ka_n, self.dt_s, self.stroke_limit_m, self.stroke_taper)
 
     def command(self, x: np.ndarray) -> float:
-        """Normalised command u in [-1, 1] for plant state x (7,) [SI]; advances one step."""
+        """Normalised command u in [-1, 1] for plant state x (7,) [SI], on x relative to the
+        tracked road level (``level``); advances one step."""
         x = np.ascontiguousarray(x, dtype=float)
         if x.shape != (7,):
             raise ValueError(f"pid: state x must have shape (7,), got {x.shape}")
-        return float(pid_step(self.state, x, *self._args()))
+        level_relative(self.level_Af, self.level_Bf, self.level_s, x, self._xc)
+        return float(pid_step(self.state, self._xc, *self._args()))
 
     def __repr__(self) -> str:
         return (f"PidLaw({self.gains!r}, ka_n={self.ka_n}, dt_s={self.dt_s}, "
@@ -244,22 +253,25 @@ class PidLaw:
 
 
 def make_pid(params: BusSeatParams = TABLE1, gains: PidGains | None = None,
-             dt_s: float = 1e-3) -> PidLaw:
+             dt_s: float = 1e-3, level: LevelReference = OFF) -> PidLaw:
     """The PID for the plant ``params`` (only its actuator gain ka, which turns the force
     into the normalised command), with ``gains`` (default :data:`DEFAULT_GAINS`, the tuned
-    ones) at loop step ``dt_s`` [s]."""
-    return PidLaw(DEFAULT_GAINS if gains is None else PidGains(*gains), params.ka, dt_s)
+    ones) at loop step ``dt_s`` [s], on the state relative to the road ``level``."""
+    return PidLaw(DEFAULT_GAINS if gains is None else PidGains(*gains), params.ka, dt_s,
+                  level=level)
 
 
 @njit(cache=True)
-def _run(Ad, Bd, Hd, Ca, state, kp, ki, kd, lam, alpha, inv_ka, dt_s,
+def _run(Ad, Bd, Hd, Ca, Af, Bf, s, state, kp, ki, kd, lam, alpha, inv_ka, dt_s,
          stroke_limit_m, stroke_taper, zeta, x0, X, U, ACC):
     x = x0.copy()
     nxt = np.empty_like(x)
+    xc = np.empty_like(x)
     for k in range(zeta.shape[0]):
         X[k, :] = x
         ACC[k] = seat_acceleration(Ca, x)
-        u = pid_step(state, x, kp, ki, kd, lam, alpha, inv_ka, dt_s, stroke_limit_m,
+        level_relative(Af, Bf, s, x, xc)
+        u = pid_step(state, xc, kp, ki, kd, lam, alpha, inv_ka, dt_s, stroke_limit_m,
                      stroke_taper)
         U[k] = u
         plant_step(Ad, Bd, Hd, x, u, zeta[k], nxt)
@@ -279,5 +291,6 @@ def simulate_pid(model, law: PidLaw, zeta_m: np.ndarray,
                           f"{model.dt_s} s")
     zeta, X, U, ACC, x0 = trajectory_buffers(zeta_m, x0)
     law.reset()
-    _run(model.Ad, model.Bd, model.Hd, model.Ca, law.state, *law._args(), zeta, x0, X, U, ACC)
+    _run(model.Ad, model.Bd, model.Hd, model.Ca, law.level_Af, law.level_Bf, law.level_s,
+         law.state, *law._args(), zeta, x0, X, U, ACC)
     return Trajectory(X, U, ACC, zeta, model.dt_s)

@@ -18,7 +18,7 @@ from road_profile.timebase import n_samples_for, road_time_series
 from seat_control.closed_loop import Trajectory, simulate
 from seat_control.comfort.metrics import ComfortMetrics, evaluate
 from seat_control.controllers import (DEFAULT_SKYHOOK_C, STEPWISE_CONTROLLERS, StateFeedback,
-                                      make_controller)
+                                      level_for, make_controller)
 from seat_control.lqr import PAPER_WEIGHTS, BrysonWeights
 from seat_sim.discrete import discretize
 from seat_sim.model import FA, Z1, Z1D, equilibrium_state
@@ -51,7 +51,9 @@ class Scenario:
     seed : road phase seed; controller : name (see seat_control.controllers.CONTROLLERS);
     plant : parameters of the simulated plant; design : parameters the controller is designed
     on (default: same as plant; the robustness sweeps keep the nominal design);
-    dt_s : step [s] (1 kHz, as the nodes).
+    dt_s : step [s] (1 kHz, as the nodes); level_corner_hz : corner of the controller's
+    road-level reference [Hz] (None = the default, 0 = off: absolute heights; always off for
+    ``lqr-paper``; seat_control.level).
     """
 
     road_class: str = "B"
@@ -69,6 +71,7 @@ class Scenario:
     dt_s: float = 1e-3
     road: RoadSpec | None = None  # full road spec override (band, harmonics)
     road_events: tuple = ()       # road_profile.events objects or specs, added on top
+    level_corner_hz: float | None = None
 
     @property
     def suspension(self) -> str:
@@ -107,20 +110,23 @@ def controller_for(sc: Scenario):
     """The control law of scenario ``sc`` (designed on ``sc.design`` or ``sc.plant``): a
     :class:`StateFeedback`, or a fresh law object for the MPC and the PID (they keep an
     inner state and counters, so no two drives share one)."""
+    level = level_for(sc.controller, sc.level_corner_hz, float(sc.dt_s))
     if sc.K is None and sc.controller in STEPWISE_CONTROLLERS:
-        law = _stepwise(sc.controller, sc.design or sc.plant, sc.weights, float(sc.dt_s))
+        law = _stepwise(sc.controller, sc.design or sc.plant, sc.weights, float(sc.dt_s),
+                        level)
         law.stroke_limit_m = float(sc.stroke_limit_m)
         return law
     law = _controller(sc.controller, sc.design or sc.plant, sc.weights, sc.K, sc.skyhook_c)
-    return replace(law, stroke_limit_m=float(sc.stroke_limit_m))
+    # a fresh object (its level filter's state is its own), with the scenario's guard and level
+    return replace(law, stroke_limit_m=float(sc.stroke_limit_m), level=level)
 
 
-def _stepwise(name: str, params: BusSeatParams, weights: BrysonWeights, dt_s: float):
+def _stepwise(name: str, params: BusSeatParams, weights: BrysonWeights, dt_s: float, level):
     if name == "mpc":
         from seat_control.mpc import MpcLaw
-        return MpcLaw(_mpc_design(params, weights))
+        return MpcLaw(_mpc_design(params, weights), level=level)
     from seat_control.pid import make_pid      # its states step at the scenario's dt_s
-    return make_pid(params, dt_s=dt_s)
+    return make_pid(params, dt_s=dt_s, level=level)
 
 
 @lru_cache(maxsize=16)

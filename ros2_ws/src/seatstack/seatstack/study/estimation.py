@@ -30,11 +30,12 @@ import numpy as np
 
 from road_profile.iso8608 import road_class as _road_class
 from seat_control.closed_loop_est import simulate_estimated
+from seat_control.controllers import make_controller
 from seat_control.comfort.metrics import evaluate
 from seat_control.estimation import (DEFAULT_ACCEL_BIAS_DRIFT_M_S2_SQRT_S,
                                      DEFAULT_ACTUATOR_NOISE_N, DEFAULT_DESIGN_ROAD_CLASS,
                                      DEFAULT_FORCE_DRIFT_N_SQRT_S, DEFAULT_ROAD_CORNER_CYCLES_M,
-                                     SensorSpec, design_kalman, design_lqg)
+                                     SensorSpec, design_kalman)
 from seat_sim.discrete import discretize
 from seat_sim.model import Z1, Z2, equilibrium_state
 from seat_sim.params import TABLE1, BusSeatParams
@@ -68,11 +69,6 @@ def _kalman(params, sensors, road, speed_kmh, dt_s, corner, act, drift, bias_dri
                          accel_bias_drift_m_s2_sqrt_s=bias_drift)
 
 
-@lru_cache(maxsize=8)
-def _lqg(params):
-    return design_lqg(params)
-
-
 @lru_cache(maxsize=16)
 def _model(params, dt_s):
     return discretize(params, dt_s)
@@ -104,7 +100,8 @@ def lqg_drive(sc: Scenario, zeta: np.ndarray, *, noise: bool = True):
                  float(DEFAULT_ROAD_CORNER_CYCLES_M), float(DEFAULT_ACTUATOR_NOISE_N),
                  float(DEFAULT_FORCE_DRIFT_N_SQRT_S),
                  float(DEFAULT_ACCEL_BIAS_DRIFT_M_S2_SQRT_S))
-    return simulate_estimated(_model(sc.plant, sc.dt_s), kd, _lqg(TABLE1), zeta,
+    law = make_controller("lqg", TABLE1, level_corner_hz=sc.level_corner_hz, dt_s=sc.dt_s)
+    return simulate_estimated(_model(sc.plant, sc.dt_s), kd, law, zeta,
                               equilibrium_state(zeta[0]), seed=[sc.seed, NOISE_STREAM],
                               noise=noise)
 
@@ -219,8 +216,8 @@ def run_estimation_comparison(
                                  float(road_corner_cycles_m), float(actuator_noise_n),
                                  float(force_drift_n_sqrt_s),
                                  float(accel_bias_drift_m_s2_sqrt_s))
-                    K = (controller_for(Scenario(controller="lqr")) if var == "lqr-kf"
-                         else _lqg(TABLE1))
+                    K = controller_for(Scenario(controller="lqr" if var == "lqr-kf"
+                                                else "lqg"))
                     tr = simulate_estimated(model, kd, K, zeta, equilibrium_state(zeta[0]),
                                             seed=[seed, NOISE_STREAM], noise=noise,
                                             bias=sensor_bias)
