@@ -172,8 +172,11 @@ def graph_run(tmp_path_factory):
     # is asserted here holds by design under any scheduling, and on a 2-core machine the
     # profile's SCHED_FIFO threads of plant and controller can take both cores from the
     # recorder (which then drops samples) and from a restarting controller
+    # the LQR on absolute heights: a law without memory, so that every command can be checked
+    # as the law's answer to the state it names, whatever the faults did to the controller's
+    # history (a restart, injected states); the road-level reference is checked elsewhere
     opt = RunOptions(road="C", speed_kmh=60, controller="lqr", duration_s=20.0, seed=1,
-                     rt=False)
+                     rt=False, extra={"lqr_controller": {"level_corner_hz": 0.0}})
     g = Graph(root, opt, overrides=UNBOUNDED)
     ph = Phase()
     d = g.diag
@@ -362,11 +365,12 @@ _LAW: dict[int, np.ndarray] = {}
 
 def _law_u(rec) -> np.ndarray:
     """The LQR law's command for every recorded state of ``rec`` (the graph's controller is
-    the default LQR: stateless, so its answer to a state is a function of that state)."""
+    the LQR on absolute heights: stateless, so its answer to a state is a function of that
+    state)."""
     key = id(rec)
     if key not in _LAW:
         from seat_control.controllers import make_controller
-        law = make_controller("lqr")
+        law = make_controller("lqr", level_corner_hz=0.0)
         _LAW[key] = np.array([law.command(x) for x in rec.x])
     return _LAW[key]
 
@@ -522,7 +526,7 @@ def test_restarted_controller_resumes_without_a_force_step(graph_run):
     assert checked >= 1 and not bad, bad[:5]
     # what the new controller sent (the recorder's copy) is the law's output too
     from seat_control.controllers import make_controller
-    law = make_controller("lqr")
+    law = make_controller("lqr", level_corner_hz=0.0)
     new = (bag.cmd_log >= ph.t["ctl_restart"]) & (bag.cmd_log < ph.t["rogue_start"]) \
         & ~bag.cmd_notice
     sent = 0

@@ -42,9 +42,12 @@ def _leftovers(marker: str) -> list[str]:
 @pytest.fixture(scope="module")
 def drives(tmp_path_factory):
     """The B road at 100 km/h, seed 3: passive and LQR in real time (the default, with the
-    real-time profile where permitted), and LQR in lockstep (simulated time)."""
+    real-time profile where permitted), the LQR on absolute heights in real time (a law
+    without memory: its answer to a state is a function of that state alone), and LQR in
+    lockstep (simulated time)."""
     out = {}
     for name, ctrl, extra in (("passive", "passive", ()), ("lqr", "lqr", ()),
+                              ("lqr-abs", "lqr", ("--level-corner", "0")),
                               ("lockstep", "lqr", ("--lockstep",))):
         d = tmp_path_factory.mktemp(f"run_{name}") / "run"
         p = _run(d, "--road", "B", "--speed", "100", "--seed", "3", "--controller", ctrl,
@@ -174,15 +177,19 @@ def test_physics_resimulates_exactly_from_the_plants_record(drives, name):
     assert res.max_rel_error <= 1e-9, res
 
 
-@pytest.mark.parametrize("name", ["lqr", "lockstep"])
+@pytest.mark.parametrize("name", ["lqr-abs", "lockstep"])
 def test_controller_law_replays_exactly_from_the_record(drives, name):
     """Every command the plant applied is the LQR law of the state it was computed from
-    (k - age), and the closed loop with those ages reproduces the drive exactly."""
+    (k - age), and the closed loop with those ages reproduces the drive exactly. In real
+    time the law must be one without memory (absolute heights) for the answer to be a
+    function of its state whatever the controller saw before; in lockstep the default law
+    (on the road level it tracks) answers every state in order, so its replay is exact."""
     from seat_control.closed_loop import simulate_with_ages
     from seatstack.engine import _model, controller_for
     d, _ = drives[name]
     run = load_run(d)
-    sc = Scenario(road_class="B", speed_kmh=100, seed=3, controller="lqr")
+    sc = Scenario(road_class="B", speed_kmh=100, seed=3, controller="lqr",
+                  level_corner_hz=0.0 if name == "lqr-abs" else None)
     law = controller_for(sc)
     # states and records by step index k (from the stamps: in real time the bag may lack
     # some, if the recorder fell behind; the check covers every step whose source it holds)
@@ -196,7 +203,12 @@ def test_controller_law_replays_exactly_from_the_record(drives, name):
     src = np.where(on, ka - ages, 0)
     on &= np.isfinite(x[src, 0])
     assert on.any()
-    want = np.array([law.command(x[i]) for i in src[on]])
+    if name == "lockstep":          # the law's answer to each state in order, once
+        fresh = np.array([law.command(xi) for xi in x])
+        want = fresh[src[on]]
+        law.reset()
+    else:
+        want = np.array([law.command(x[i]) for i in src[on]])
     np.testing.assert_allclose(run.applied_u[on], want, rtol=0, atol=1e-12)
     assert np.all(run.applied_u[ages < 0] == 0.0)
     print(f"\n{name}: {int(on.sum())} of {len(ages)} applied commands checked against the law")

@@ -44,7 +44,9 @@ def drives(tmp_path_factory):
     out = {}
     for name, extra in (("lqr", ("--controller", "lqr", "--lockstep")),
                         ("mpc", ("--controller", "mpc", "--lockstep")),
-                        ("mpc-rt", ("--controller", "mpc"))):
+                        # real time, on absolute heights: an answer of the MPC without a
+                        # road level to track is a function of its state alone
+                        ("mpc-rt", ("--controller", "mpc", "--level-corner", "0"))):
         out[name] = _run(tmp_path_factory.mktemp(name) / "run", *extra)
     return out
 

@@ -111,6 +111,11 @@ class StateFeedback:
         """Restart the level reference (a new drive)."""
         self.level_s[:] = level_state(self.level)
 
+    def observe(self, x: np.ndarray) -> None:
+        """A state not answered (the loop fell behind): step the level reference on it."""
+        level_relative(self.level_Af, self.level_Bf, self.level_s,
+                       np.ascontiguousarray(x, dtype=float), self._xc)
+
     def command(self, x: np.ndarray) -> float:
         """Normalised command for state x (7,) [SI]; steps the level reference."""
         return float(level_feedback(self.K, self.level_Af, self.level_Bf, self.level_s,

@@ -155,13 +155,17 @@ class SteadyStateKalman:
         self._K = np.array(gain_on_estimate(K, self.A.shape[0]), dtype=float, order="C")
 
     def set_level(self, level: LevelReference) -> None:
-        """Use the road-level reference ``level`` from the next step on (restarted)."""
+        """Use the road-level reference ``level`` from the next step on; the level tracked so
+        far carries over if both the old and the new reference are on."""
         if not isinstance(level, LevelReference):
             raise EstimatorError(f"level must be a LevelReference, got {type(level).__name__}")
         Af, Bf = level.matrices()
+        s = level_state(level)
+        old = getattr(self, "level", None)
+        if old is not None and old.active and level.active:
+            s[:] = self.level_s
+        self.level_Af, self.level_Bf, self.level_s = Af, Bf, s
         self.level = level
-        self.level_Af, self.level_Bf = Af, Bf
-        self.level_s = level_state(level)
 
     def reset(self, x_hat0=None) -> None:
         """Restart from the prior ``x_hat0`` (default ``design.initial_estimate()``), in

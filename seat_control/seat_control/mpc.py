@@ -298,6 +298,12 @@ class MpcLaw:
         self._model.update(f=self._f, bupper=self._bu, blower=self._bl)
         return self._model.solve()
 
+    def observe(self, x: np.ndarray) -> None:
+        """A state not answered (the loop fell behind): step the level reference on it (no
+        solve: the receding horizon keeps no other state)."""
+        level_relative(self.level_Af, self.level_Bf, self.level_s,
+                       np.ascontiguousarray(x, dtype=float), self._xc)
+
     def command(self, x: np.ndarray) -> float:
         """u in [-1, 1] for state x (7,) [SI]; the LQR command if no optimum in time
         (``last_fallback`` then says so). Steps the level reference."""

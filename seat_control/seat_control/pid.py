@@ -238,6 +238,11 @@ class PidLaw:
         return (g.kp_n_s_per_m, g.ki_n_per_m, g.kd_kg, self._lam, self._alpha,
                 1.0 / self.ka_n, self.dt_s, self.stroke_limit_m, self.stroke_taper)
 
+    def observe(self, x: np.ndarray) -> None:
+        """A state not answered (the loop fell behind): one step of the law, its u unused, so
+        that its states keep the 1 ms step they assume."""
+        self.command(x)
+
     def command(self, x: np.ndarray) -> float:
         """Normalised command u in [-1, 1] for plant state x (7,) [SI], on x relative to the
         tracked road level (``level``); advances one step."""

@@ -43,10 +43,12 @@ def uniform_accel(d, dt_s: float = 1e-3) -> tuple[np.ndarray, int]:
 
 def summarize_run(run_dir: Path, opt=None, offline: bool = True, estimator: str = "none",
                   kalman_design_speed_kmh: float = 80.0,
-                  kalman_force_sensor: bool = False) -> dict:
+                  kalman_force_sensor: bool = False,
+                  level_corner_hz: float | None = None) -> dict:
     """Comfort, rates and plant counters of a run; with ``offline``, the offline engine's
     result for the same drive beside them (with ``estimator`` "kalman": the same filter
-    in the offline loop, designed as the controller node's parameters say).
+    in the offline loop, designed as the controller node's parameters say; its road-level
+    reference at ``level_corner_hz``, None: the default).
 
     A drive longer than :data:`LONG_DRIVE_S` gets :func:`_summarize_long` instead."""
     if opt is not None and opt.drive_duration_s() > LONG_DRIVE_S:
@@ -83,7 +85,8 @@ def summarize_run(run_dir: Path, opt=None, offline: bool = True, estimator: str 
     if offline and opt is not None and not opt.road_csv:
         sc = Scenario(road_class=opt.road, speed_kmh=opt.speed_kmh, distance_m=None,
                       duration_s=len(a) / 1000.0, seed=opt.seed, controller=opt.controller,
-                      road_events=tuple(getattr(opt, "road_events", ())))
+                      road_events=tuple(getattr(opt, "road_events", ())),
+                      level_corner_hz=level_corner_hz)
         if estimator == "kalman":
             from seat_control.estimation import seat_kit
 
