@@ -6,9 +6,19 @@ converted to time at the bus speed and
 published on /road/profile as trajectory_msgs/JointTrajectory chunks: one point per plant
 sample, ``positions[0]`` = road elevation zeta [m], ``time_from_start`` = t_k = k dt since
 the start of the drive (``header.stamp`` is zero: times are drive-relative). Chunks go out
-``lead_s`` ahead of real time with reliable, transient-local QoS, so the plant never waits
+``lead_s`` ahead of the drive with reliable, transient-local QoS, so the plant never waits
 and a late subscriber still gets the start of the drive. The samples are exactly those of
 the offline engine for the same road and seed (both call road_time_series).
+
+Which clock the lead is on (:meth:`RoadNode.horizon`): in real time, the wall clock since
+the node started. With ``use_sim_time`` (lockstep: the plant owns /clock and steps as fast
+as its answers come), the simulated clock, so the road keeps ahead of a plant that runs
+faster than real time and never waits for it. The drive's start on /clock is not known
+here, so it is bounded from below by what was already published (the plant cannot be past
+the last sample it was sent): the estimate of the plant's sample never falls short of the
+true one, and the road runs between ``lead_s`` and about twice that ahead. The ticks are then
+on the wall clock, so they go on while simulated time stands still; before the first /clock
+the node has published ``lead_s`` of road, so the plant can start.
 
 CPU (the node shares a 2-core machine with the 1 kHz loop): the samples are computed in
 blocks of ``_BLOCK_S`` of drive with one vectorised road_time_series call, and each block's
@@ -26,6 +36,7 @@ import struct
 import time
 
 import numpy as np
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory
 
@@ -70,8 +81,8 @@ ROAD_PARAMS = (
     ParamSpec("distance_m", 0.0, "samples to publish, as distance (0 = duration or forever)",
               "m", lo=0.0),
     ParamSpec("chunk_s", 0.1, "duration of one published chunk", "s", lo=0.001, hi=10.0),
-    ParamSpec("lead_s", 1.0, "how far ahead of real time the road is published", "s", lo=0.0,
-              hi=30.0),
+    ParamSpec("lead_s", 1.0, "how far ahead of the drive the road is published (of the wall "
+              "clock; with use_sim_time, of the simulated clock)", "s", lo=0.0, hi=30.0),
 ) + RT_PARAMS
 
 
@@ -106,15 +117,41 @@ class RoadNode(Node):
         self.next_k = 0
         self.t_start = time.monotonic()
         self._next_diag_ns = 0
+        self.sim_time = bool(self.get_parameter("use_sim_time").value)
+        self._t0_sim_ns: int | None = None   # lower bound of the drive's start on /clock [ns]
         # one timer for the chunks and the diagnostics (each timer is a wake-up of the
-        # executor, whose Python overhead is most of this node's CPU)
-        self.create_timer(min(_TICK_S, max(cfg["chunk_s"] / 2, cfg["lead_s"] / 4)), self._tick)
+        # executor, whose Python overhead is most of this node's CPU); on simulated time it
+        # ticks on the wall clock, so that it goes on while /clock stands still
+        period_s = min(_TICK_S, max(cfg["chunk_s"] / 2, cfg["lead_s"] / 4))
+        if self.sim_time:
+            self.create_timer(period_s, self._tick,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        else:
+            self.create_timer(period_s, self._tick)
         self.get_logger().info(f"road: {self.road.describe()} at {cfg['speed_kmh']:g} km/h, "
                                f"{'unbounded' if n_total is None else n_total} samples")
         self._tick()
 
+    def horizon(self) -> int:
+        """The last sample index [-] to have published by now: ``lead_s`` ahead of the wall
+        clock since the node started, or with ``use_sim_time`` of the plant's simulated time
+        (see the module docstring)."""
+        lead_s = self.cfg["lead_s"]
+        if not self.sim_time:
+            return int((time.monotonic() - self.t_start + lead_s) / self.dt_s)
+        now_ns = self.get_clock().now().nanoseconds
+        if now_ns <= 0:                   # no /clock yet: the drive has not started
+            return int(lead_s / self.dt_s)
+        # the plant's sample k at /clock now_ns is at most next_k, so its start
+        # now_ns - k dt is at least this bound; the greatest bound seen is the tightest
+        lo = now_ns - self.next_k * self.dt_ns
+        if self._t0_sim_ns is None or lo > self._t0_sim_ns:
+            self._t0_sim_ns = lo
+        # in whole samples (a float quotient of 8.1 s / 1 ms truncates to 8099)
+        return (now_ns - self._t0_sim_ns) // self.dt_ns + int(round(lead_s / self.dt_s))
+
     def _tick(self) -> None:
-        horizon = int((time.monotonic() - self.t_start + self.cfg["lead_s"]) / self.dt_s)
+        horizon = self.horizon()
         publish = self.pub.publish
         while self.next_k <= horizon and (self.n_total is None or self.next_k < self.n_total):
             i = (self.next_k - self._block_k0) // self.chunk
