@@ -19,7 +19,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from seat_common.interfaces import QosSpec
+from seat_common.interfaces import TOPICS, QosSpec
 from seat_common.paramspec import ParamSpec, ParamSpecError, validate_value
 
 __all__ = ["qos_profile", "mark_finished", "declare_params", "check_unknown_overrides", "param_values",
@@ -320,6 +320,21 @@ LOCKSTEP_FLUSH_STEPS = 250
 #: ... at most this long [s] (a reader that does not catch up in that time is dead or hung:
 #: the drive goes on, counted in lockstep_flush_timeouts, and that reader loses samples)
 LOCKSTEP_FLUSH_S = 60.0
+#: lockstep: the plant publishes /clock every this much simulated time [s], and whenever it
+#: stops to wait; each message wakes the executor of every node on use_sim_time (0.5-1 ms of
+#: CPU each on the 2-core bench box): one per step cost the graph 4 ms of CPU per step, more
+#: than all the rest (a 10 s drive, 6.1 -> 2.1 ms per step with 10 ms). 50 ms keeps the
+#: timers of those nodes (the monitor's 100 ms, the controller's 1 s) on their periods.
+LOCKSTEP_CLOCK_PARAM = ParamSpec(
+    "clock_period_s", 0.05, "lockstep: publish /clock every this much simulated time (whole "
+    "steps; 0 = every step), and whenever the plant stops to wait", "s", lo=0.0, hi=1.0)
+#: lockstep: a wait of the plant this long [s] is a stall, reported in its /diagnostics
+#: (``lockstep_waiting_for``: one of the LOCKSTEP_WAIT_* texts)
+LOCKSTEP_STALL_S = 1.0
+LOCKSTEP_WAIT_ROAD = f"the road on {TOPICS.road}"
+LOCKSTEP_WAIT_ANSWER = f"the controller's answer on {TOPICS.command}"
+LOCKSTEP_WAIT_READERS = "its reliable readers' acknowledgements"
+LOCKSTEP_WAIT_DEVICE = "the device's next sample"
 
 
 def flush_publishers(publishers, timeout_s: float = 10.0) -> list[str]:

@@ -22,11 +22,14 @@ u = 0 when command frames stop, whatever happens to this node. See docs/hardware
 
 ``lockstep`` (with the emulator's ``--lockstep``; ``seatstack run --plant driver
 --lockstep``): the device waits for each answer, so device time runs as fast as the loop
-answers. The node then publishes /clock (the stamp of each sample, for the nodes on
-``use_sim_time``), waits every 250 samples for its reliable readers to catch up (so a slow
-recorder loses nothing), and does not count the device's silence as a lost link while an
-answer from this host is outstanding (the device is waiting on it), nor, once it has the
-answer, for the first 5 s (a loaded machine may not let it step sooner).
+answers. The node then publishes /clock (the stamp of a sample, every ``clock_period_s`` of
+device time and before it waits for its readers, for the nodes on ``use_sim_time``),
+reports what the drive waits for once a wait lasts (the controller's answer, the device's
+next sample, its readers; ``lockstep_waiting_for`` in /diagnostics), waits every 250
+samples for its reliable readers to catch up (so a slow recorder loses nothing), and does
+not count the device's silence as a lost link while an answer from this host is
+outstanding (the device is waiting on it), nor, once it has the answer, for the first 5 s
+(a loaded machine may not let it step sooner).
 """
 from __future__ import annotations
 
@@ -52,7 +55,9 @@ from seat_sim.params import TABLE1
 from seat_common.lifecycle import LIFECYCLE_PARAMS, ManagedNode
 from seat_common.paramspec import RT_PARAMS, ParamSpec
 
-from seat_common.node import (ERROR, LOCKSTEP_FLUSH_STEPS, OK, WARN, Diagnostics,
+from seat_common.node import (ERROR, LOCKSTEP_CLOCK_PARAM, LOCKSTEP_FLUSH_STEPS,
+                     LOCKSTEP_STALL_S, LOCKSTEP_WAIT_ANSWER, LOCKSTEP_WAIT_DEVICE,
+                     LOCKSTEP_WAIT_READERS, OK, WARN, Diagnostics,
                      StartupError, apply_rt_params, apply_rt_settings, declare_params,
                      flush_publishers, mark_finished, qos_profile, run_node)
 from seat_common.polling import PolledSubscription, SubscriptionWaiter
@@ -112,6 +117,7 @@ DRIVER_PARAMS = (
               "the device steps only once it has the answer (emulator --lockstep): publish "
               "/clock, let the reliable readers catch up every 250 samples, and do not "
               "count the device's silence as a lost link while an answer is outstanding"),
+    LOCKSTEP_CLOCK_PARAM,
     ParamSpec("publish_raw", False,
               "also publish the measured stroke (seat/stroke) when the device sends its plant "
               "state (without it, seat/stroke is published exactly when it does not)"),
@@ -177,6 +183,8 @@ class DriverNode(ManagedNode):
         if cfg["lockstep"]:
             self.pub_clock = self.create_publisher(Clock, "/clock", qos_profile(CLOCK_QOS))
             self.clock_msg = Clock()
+        self.clock_every = max(1, int(round(cfg["clock_period_s"] / self.dt_s)))
+        self.flushing = 0.0       # lockstep: time.monotonic() the readers' wait began, or 0
         self.diag = Diagnostics(self)
         self.cmd_sub = PolledSubscription(self, Vector3Stamped, TOPICS.command,
                                           qos_profile(CONTROL_SUB))
@@ -514,8 +522,10 @@ class DriverNode(ManagedNode):
                 self._send_passive(k)
         if self.pub_clock is not None and self.c["published"] % LOCKSTEP_FLUSH_STEPS == 0:
             # (the device waits meanwhile, up to its --lockstep-wait-s of 30 s: keep below)
+            self.flushing = time.monotonic()
             if flush_publishers(self._sample_pubs(), timeout_s=_LOCKSTEP_FLUSH_S):
                 c["lockstep_flush_timeouts"] += 1
+            self.flushing = 0.0
             self.last_meas = time.monotonic()    # the wait is this host's, not the link's
         if self.max_steps and k >= self.max_steps:
             self.get_logger().info(f"drive complete: sample {k}")
@@ -587,8 +597,10 @@ class DriverNode(ManagedNode):
             st.velocity = _NAN3
             st.effort = [m.actuator_force_n, 0.0, math.nan]
         self.pub_state.publish(st)
-        self.c["published"] += 1
-        if self.pub_clock is not None:   # lockstep: simulated time is the device's
+        n = self.c["published"] = self.c["published"] + 1
+        if self.pub_clock is not None and (       # lockstep: simulated time is the device's
+                n % self.clock_every == 0 or n % LOCKSTEP_FLUSH_STEPS == 0
+                or (self.max_steps and k >= self.max_steps)):
             clk = self.clock_msg
             clk.clock.sec, clk.clock.nanosec = sec, nsec
             self.pub_clock.publish(clk)
@@ -726,6 +738,18 @@ class DriverNode(ManagedNode):
         v = self._values(latency=True)
         hard = self.dev_faults & ~int(Fault.OVERRUN)
         v["lifecycle"] = self.lifecycle_state
+        stalled, waited_s = "", 0.0
+        if self.pub_clock is not None:
+            # lockstep: what a stalled loop waits for (always sent: a status keeps the
+            # values it does not carry)
+            since, what = self.flushing, LOCKSTEP_WAIT_READERS
+            if not since and self._k >= 0 and not self._done:
+                since = self.last_meas
+                what = LOCKSTEP_WAIT_ANSWER if self.rules.j < self._k else LOCKSTEP_WAIT_DEVICE
+            waited_s = time.monotonic() - since if since else 0.0
+            stalled = what if waited_s >= LOCKSTEP_STALL_S else ""
+            v.update(lockstep=True, lockstep_waiting_for=stalled,
+                     lockstep_waiting_s=round(waited_s, 1) if stalled else 0.0)
         if self.exit_code:
             level, msg = ERROR, f"stopped with exit code {self.exit_code}"
         elif self.link is None:
@@ -744,6 +768,9 @@ class DriverNode(ManagedNode):
         elif self.stale:
             level, msg = ERROR, (f"stale command: no fresh {TOPICS.command}; commanding "
                                  "passive (u = 0)")
+        elif stalled:
+            level = WARN if waited_s >= 5.0 else OK
+            msg = f"lockstep: stalled {waited_s:.0f} s, waiting for {stalled}"
         elif self._k < 0:
             level, msg = WARN, (f"waiting for the actuator controller on "
                                 f"{self._link_name()}" if self.dev is None else

@@ -31,9 +31,11 @@ from seat_common.interfaces import (CLOCK_QOS, CMD_NOTICE_PASSIVE, COMMAND_TIMEO
 from seat_common.lifecycle import LIFECYCLE_PARAMS, ManagedNode
 from seat_common.loop import LatencyRing, freeze_gc
 from seat_common.messages import imu_template, state_template, tyre_template, vector_template
-from seat_common.node import (ERROR, LOCKSTEP_FLUSH_S, LOCKSTEP_FLUSH_STEPS, OK, WARN,
-                              Diagnostics, apply_rt_params, declare_params, flush_publishers,
-                              mark_finished, qos_profile, run_node)
+from seat_common.node import (ERROR, LOCKSTEP_CLOCK_PARAM, LOCKSTEP_FLUSH_S,
+                              LOCKSTEP_FLUSH_STEPS, LOCKSTEP_STALL_S, LOCKSTEP_WAIT_ANSWER,
+                              LOCKSTEP_WAIT_READERS, LOCKSTEP_WAIT_ROAD, OK, WARN, Diagnostics,
+                              apply_rt_params, declare_params, flush_publishers, mark_finished,
+                              qos_profile, run_node)
 from seat_common.paramspec import RT_PARAMS, ParamSpec
 from seat_common.polling import PolledSubscription, SubscriptionWaiter
 from seat_sim.device import WINDOW_SAMPLES, SeatDevice, sample_of_stamp
@@ -69,6 +71,7 @@ SIM_PARAMS = PLANT_PARAMS + (
     ParamSpec("lockstep", False,
               "simulated time: publish /clock and step k -> k+1 as soon as the command "
               "answering state k has arrived, not on the wall clock (seatstack run --lockstep)"),
+    LOCKSTEP_CLOCK_PARAM,
     ParamSpec("lockstep_wait_s", 10.0,
               "lockstep: wall-clock time to wait for an answer before stepping on without it "
               "(the command timeout then runs in simulated time)", "s", lo=0.001, hi=60.0),
@@ -170,6 +173,8 @@ class SimNode(ManagedNode):
         self.inactive_from_step = -1   # the first step decided inactive, last deactivation
         self.inactive_from_stamp_ns = 0  # ... and its stamp (that of state k)
         self._ending = False       # a cleanup is ending the drive: the node stays up
+        # lockstep: what the loop waits for, and since when (time.monotonic() [s]), or None
+        self.waiting: tuple[str, float] | None = None
         self.create_timer(1.0, self._publish_diagnostics)
         self.cmd_conflict = ""   # non-empty: more than one publisher on the command topic
         self.create_timer(0.1, self._check_command_publishers)
@@ -360,23 +365,46 @@ class SimNode(ManagedNode):
         plant steps on without waiting, exactly as the real-time loop would with no command:
         the last command held, then u = 0 once ``command_timeout_s`` of *simulated* time has
         passed (a fail-passive event); a fresh command resumes waiting.
+
+        /clock goes out every ``clock_period_s`` of simulated time and whenever the loop stops
+        to wait for the road (the road node follows /clock) or for its readers, so the nodes
+        on use_sim_time see where the plant stands while it waits. ``waiting`` says what it
+        waits for; a wait of LOCKSTEP_STALL_S or more is a stall in /diagnostics.
         """
         c = self.counters
         wait_s = self.cfg["lockstep_wait_s"]
+        clock_every = max(1, int(round(self.cfg["clock_period_s"] / self.dt_s)))
+        n_rec = self.rec_wake_ns.shape[0]
         self._stamp0_ns = time.time_ns()
         t0 = time.monotonic_ns()
         k = 0
         silent = False
+        if n_rec:
+            self.rec_wake_ns[0] = t0
         self._publish_clock(0)
         self._publish(0, self.road[0])
         while self._running:
             if k > self.road_hi:                        # the road node is behind: wait
-                deadline = time.monotonic() + wait_s
-                while k > self.road_hi and self._running and time.monotonic() < deadline:
+                since = time.monotonic()
+                self.waiting = (LOCKSTEP_WAIT_ROAD, since)
+                # the road node follows /clock: it must see where the plant stands (and
+                # again now and then: /clock is best effort)
+                self._publish_clock(k)
+                deadline, again = since + wait_s, since + 0.1
+                while k > self.road_hi and self._running:
+                    now = time.monotonic()
+                    if now >= deadline:
+                        break
+                    if now >= again:
+                        self._publish_clock(k)
+                        again = now + 0.1
                     time.sleep(0.0005)
+                self.waiting = None
             self._take_commands()
             if not silent and self.rules.j != k:
-                deadline = time.monotonic() + wait_s
+                since = time.monotonic()
+                deadline = since + wait_s
+                self.waiting = (LOCKSTEP_WAIT_ANSWER, since)
                 while self.rules.j != k and self._running:
                     left = deadline - time.monotonic()
                     if left <= 0.0:
@@ -385,18 +413,26 @@ class SimNode(ManagedNode):
                         break
                     waiter.wait(min(left, 0.1))
                     self._take_commands()
+                self.waiting = None
             elif silent and self.rules.j == k:
                 silent = False
             if not self._running:
                 break
             k = self._step(k, t0)
-            self._publish_clock(k)
-            if k % LOCKSTEP_FLUSH_STEPS == 0:
+            if k < n_rec:
+                self.rec_wake_ns[k] = time.monotonic_ns()
+            end = self.max_steps and k >= self.max_steps
+            flush = k % LOCKSTEP_FLUSH_STEPS == 0
+            if k % clock_every == 0 or end or flush:
+                self._publish_clock(k)
+            if flush:
                 # flow control: running faster than real time, a lagging recorder must not
                 # fall more than the publishers' history behind (samples would be lost)
+                self.waiting = (LOCKSTEP_WAIT_READERS, time.monotonic())
                 if flush_publishers(self._sample_pubs(), timeout_s=LOCKSTEP_FLUSH_S):
                     c["lockstep_flush_timeouts"] += 1
-            if self.max_steps and k >= self.max_steps:
+                self.waiting = None
+            if end:
                 self._log_complete(k)
                 break
 
@@ -458,7 +494,8 @@ class SimNode(ManagedNode):
         return k
 
     def _publish_clock(self, k: int) -> None:
-        """/clock = the stamp of state k (lockstep: the plant owns simulated time)."""
+        """/clock = the stamp of state k (lockstep: the plant owns simulated time; published
+        every ``clock_period_s`` and whenever the loop stops to wait, see _run_lockstep)."""
         clk = self.clock_msg
         clk.clock.sec, clk.clock.nanosec = divmod(self._stamp0_ns + k * self.dt_ns,
                                                   1_000_000_000)
@@ -503,6 +540,14 @@ class SimNode(ManagedNode):
         values["lifecycle"] = self.lifecycle_state
         values["inactive_from_step"] = self.inactive_from_step
         values["inactive_from_stamp_ns"] = self.inactive_from_stamp_ns
+        stalled = ""
+        if self.cfg["lockstep"]:
+            # what a stalled plant waits for (always sent: a status keeps earlier values)
+            what, since = self.waiting or ("", 0.0)
+            waited_s = time.monotonic() - since if what else 0.0
+            stalled = what if waited_s >= LOCKSTEP_STALL_S else ""
+            values.update(lockstep=True, lockstep_waiting_for=stalled,
+                          lockstep_waiting_s=round(waited_s, 1) if stalled else 0.0)
         if self.cmd_conflict:
             level, msg = ERROR, (f"several publishers on {TOPICS.command} ({self.cmd_conflict})"
                                  ": applying u = 0")
@@ -512,6 +557,9 @@ class SimNode(ManagedNode):
         elif self.rules.fail_passive:
             level, msg = ERROR, (f"stale command: no fresh {TOPICS.command}; applying u = 0 "
                                  "(fail-passive)")
+        elif stalled:
+            level = WARN if waited_s >= 5.0 else OK
+            msg = f"lockstep: stalled {waited_s:.0f} s, waiting for {stalled}"
         elif self._k < 0:
             level, msg = WARN, "waiting for road and controller"
         elif c["cmd_nan"] or c["cmd_foreign"] or c["cmd_frame"] or c["road_late"]:
