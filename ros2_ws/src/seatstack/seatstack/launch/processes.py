@@ -114,6 +114,21 @@ _WRITER = """    <data_writer profile_name="seatstack_writer" is_default_profile
         <heartbeatPeriod><nanosec>100000000</nanosec></heartbeatPeriod>
       </times>
     </data_writer>"""
+#: Lockstep (``seatstack run --lockstep``): a heartbeat every 10 ms, answered at once. The
+#: plant waits every 250 steps until its reliable readers have acknowledged all it sent
+#: (seat_common.node.flush_publishers), and an acknowledgement only answers a heartbeat: with
+#: 100 ms that wait took 78 ms (median: the last of five writers' heartbeats, plus the reader's
+#: 5 ms response delay), as long as the 250 steps themselves at 3x real time; with this, 10 ms.
+_WRITER_LOCKSTEP = """    <data_writer profile_name="seatstack_writer" is_default_profile="true">
+      <times>
+        <heartbeatPeriod><nanosec>10000000</nanosec></heartbeatPeriod>
+      </times>
+    </data_writer>
+    <data_reader profile_name="seatstack_reader" is_default_profile="true">
+      <times>
+        <heartbeatResponseDelay><nanosec>0</nanosec></heartbeatResponseDelay>
+      </times>
+    </data_reader>"""
 _LEASE = """        <builtin>
           <discovery_config>
             <leaseDuration><sec>2</sec></leaseDuration>
@@ -164,12 +179,14 @@ _FASTDDS_PROFILES = {
 }
 
 
-def fastdds_profile_file(network: bool = False) -> Path:
-    """The graph's Fast DDS profile (see :data:`_FASTDDS_PROFILES`), written once to a
-    temporary file named by its content."""
+def fastdds_profile_file(network: bool = False, lockstep: bool = False) -> Path:
+    """The graph's Fast DDS profile (see :data:`_FASTDDS_PROFILES`; ``lockstep``: with
+    :data:`_WRITER_LOCKSTEP`), written once to a temporary file named by its content."""
     import hashlib
     import tempfile
     text = _FASTDDS_PROFILES["network" if network else "localhost"]
+    if lockstep:
+        text = text.replace(_WRITER, _WRITER_LOCKSTEP)
     digest = hashlib.sha1(text.encode()).hexdigest()[:12]
     path = Path(tempfile.gettempdir()) / f"seatstack_fastdds_{digest}.xml"
     if not path.exists():
@@ -179,11 +196,16 @@ def fastdds_profile_file(network: bool = False) -> Path:
     return path
 
 
-def graph_env(network: bool = False, domain_id: int | None = None) -> dict[str, str]:
-    """Environment for the nodes: localhost-only discovery by default (see docs/safety.md)."""
+def graph_env(network: bool = False, domain_id: int | None = None,
+              lockstep: bool = False) -> dict[str, str]:
+    """Environment for the nodes: localhost-only discovery by default (see docs/safety.md);
+    ``lockstep``: the profile's lockstep variant. A profile of the user's own is kept (this
+    project's real-time one, as the tests set it, is replaced by its lockstep variant)."""
     env = dict(os.environ)
-    if not (env.get("FASTRTPS_DEFAULT_PROFILES_FILE") or env.get("FASTDDS_DEFAULT_PROFILES_FILE")):
-        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(fastdds_profile_file(network))
+    own = env.get("FASTRTPS_DEFAULT_PROFILES_FILE") or env.get("FASTDDS_DEFAULT_PROFILES_FILE")
+    if not own or (lockstep and own == str(fastdds_profile_file(network))):
+        env.pop("FASTDDS_DEFAULT_PROFILES_FILE", None)
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(fastdds_profile_file(network, lockstep))
     if network:
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
     else:
