@@ -118,3 +118,73 @@ def test_a_fault_report_keeps_the_figures_it_does_not_carry():
     s = g.snapshot()
     assert s["drive_s"] == pytest.approx(0.1) and s["plant_state"] == "fail-passive"
     assert s["held_fraction"] == pytest.approx(10 / 150)
+
+
+def _lockstep_graph(now: float, message: str = "running", **plant_last):
+    """A lockstep graph: the plant's statuses on the wall clock (stamps 100, 101; received
+    at ``now`` - 1, ``now``), the controller's on the simulated one (stamps 50, 51), the last
+    heard 20 s before ``now``, when the plant was still stepping."""
+    g = GraphStatus(total_s=14.0)
+    g.update(_st("/lqr_controller", commands=3000), 50.0, now_s=now - 21.0)
+    g.update(_st("/lqr_controller", commands=4000), 51.0, now_s=now - 20.0)
+    g.update(_st("/seat_sim", published=4500, cmd_received=4500, sim_time_s=4.5,
+                 lockstep=True, lockstep_waiting_for="", lockstep_waiting_s=0.0,
+                 lifecycle="active"), 100.0, now_s=now - 1.0)
+    last = dict(published=4500, cmd_received=4500, sim_time_s=4.5, lockstep=True,
+                lockstep_waiting_for="", lockstep_waiting_s=0.0, lifecycle="active")
+    last.update(plant_last)
+    g.update(_st("/seat_sim", message=message, **last), 101.0, now_s=now)
+    return g
+
+
+def test_a_stalled_lockstep_plant_shows_no_rate_and_what_it_waits_for():
+    """The controller's last statuses (on the simulated clock, which stands still) said
+    1000 commands per second; nothing is answered while the plant waits for the road."""
+    import time
+    g = _lockstep_graph(time.monotonic(), lockstep_waiting_for="the road on road/profile",
+                        lockstep_waiting_s=12.0,
+                        message="lockstep: stalled 12 s, waiting for the road on road/profile")
+    s = g.snapshot()
+    assert s["lockstep"] and s["waiting_for"] == "the road on road/profile"
+    assert s["state_rate_hz"] == 0.0 and s["command_rate_hz"] == 0.0
+    assert s["real_time_factor"] == 0.0
+    assert s["nodes"]["/lqr_controller"]["rates_hz"]["commands"] == 0.0
+    line = plain_line(s)
+    for part in ("state 0.0 Hz", "command 0.0 Hz", "lockstep 0.00x real time",
+                 "plant stalled 12 s, waiting for the road on road/profile"):
+        assert part in line, line
+    assert "1000" not in line
+
+
+def test_lockstep_rates_are_per_second_of_the_wall_clock():
+    """Stepping at twice real time: the plant's counts over its wall-clock stamps; the
+    controller's statuses, one per simulated second, came 0.5 s apart."""
+    import time
+    now = time.monotonic()
+    g = GraphStatus()
+    g.update(_st("/seat_sim", published=1000, cmd_received=1000, sim_time_s=1.0,
+                 lockstep=True, lockstep_waiting_for=""), 100.0, now_s=now - 1.0)
+    g.update(_st("/seat_sim", published=3000, cmd_received=2990, sim_time_s=3.0,
+                 lockstep=True, lockstep_waiting_for=""), 101.0, now_s=now)
+    g.update(_st("/lqr_controller", commands=1000), 50.0, now_s=now - 0.5)
+    g.update(_st("/lqr_controller", commands=2000), 51.0, now_s=now)
+    s = g.snapshot()
+    assert s["state_rate_hz"] == pytest.approx(2000.0)
+    assert s["command_rate_hz"] == pytest.approx(1990.0)
+    assert s["real_time_factor"] == pytest.approx(2.0)
+    assert s["nodes"]["/lqr_controller"]["rates_hz"]["commands"] == pytest.approx(2000.0)
+    assert s["plant_state"] == "active" and s["waiting_for"] is None
+    assert "lockstep 2.00x real time" in plain_line(s)
+
+
+def test_a_silent_node_shows_rate_0_not_its_last_one():
+    """A controller last heard 10 s ago (dead, or on a clock that stopped) answers nothing
+    now, whatever its last two statuses said; in real time too."""
+    import time
+    now = time.monotonic()
+    g = GraphStatus()
+    g.update(_st("/lqr_controller", commands=30000), 10.0, now_s=now - 11.0)
+    g.update(_st("/lqr_controller", commands=31000), 11.0, now_s=now - 10.0)
+    assert g.snapshot()["command_rate_hz"] == 0.0
+    g.update(_st("/lqr_controller", commands=32000), 12.0)     # heard again
+    assert g.snapshot()["command_rate_hz"] == pytest.approx(1000.0)

@@ -13,6 +13,15 @@ differences of counters over the publishers' own stamps (not the receive times):
 * the plant's state: active, inactive, waiting, fail-passive, ...;
 * the last WARN or ERROR of any node.
 
+A rate is one that is happening: a node not heard from for longer than it takes to publish
+(:meth:`NodeStatus.silent`) shows 0, not its last figure. In lockstep (the plant says so in
+its statuses) the other nodes run on the simulated clock and stamp their statuses with it,
+and they publish nothing while the plant stands still; so the rates are per second of the
+wall clock: the state and command rates are the plant's own counts (``published``,
+``cmd_received``) over its stamps, which are wall-clock ones, the other nodes' rates are over
+the receive times, and the line gives the real-time factor (simulated over wall seconds)
+and, when the plant is stalled, what it waits for (``lockstep_waiting_for``).
+
 :func:`render` draws it for ``rich`` (``seatstack run``'s status display, ``seatstack
 top``); :func:`plain_line` is the one-line form for a log or CI, where stderr is no
 terminal. Listening costs one /diagnostics subscription: ~5 messages a second.
@@ -23,9 +32,13 @@ import time
 from dataclasses import dataclass, field
 
 __all__ = ["NodeStatus", "GraphStatus", "status_from_msg", "render", "plain_line",
-           "LEVELS"]
+           "LEVELS", "SILENT_S"]
 
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
+
+#: A node not heard from for longer than this [s] (or 2.5 of its last intervals between
+#: statuses, whichever is longer) is silent: its rates show 0. Nodes publish once a second.
+SILENT_S = 3.0
 
 _PLANTS = ("seat_sim", "seat_driver")
 
@@ -57,15 +70,32 @@ class NodeStatus:
     received_s: float = 0.0           # time.monotonic() of the last one
     prev_values: dict | None = None
     prev_stamp_s: float = 0.0
+    prev_received_s: float = 0.0
 
-    def rate(self, key: str) -> float | None:
-        """d(counter)/dt over the last two statuses [1/s], None until there are two."""
-        if self.prev_values is None or self.stamp_s <= self.prev_stamp_s:
+    def rate(self, key: str, now_s: float | None = None,
+             received: bool = False) -> float | None:
+        """d(counter)/dt over the last two statuses [1/s], None until there are two: over
+        the node's stamps, or (``received``) over the receive times [time.monotonic() s].
+        With ``now_s`` (time.monotonic() [s]), 0 if the node is :meth:`silent` by then."""
+        if self.prev_values is None:
+            return None
+        t0, t1 = ((self.prev_received_s, self.received_s) if received
+                  else (self.prev_stamp_s, self.stamp_s))
+        if t1 <= t0:
             return None
         a, b = _num(self.prev_values, key), _num(self.values, key)
         if a is None or b is None or b < a:     # b < a: the node restarted, counting from 0
             return None
-        return (b - a) / (self.stamp_s - self.prev_stamp_s)
+        if now_s is not None and self.silent(now_s):
+            return 0.0
+        return (b - a) / (t1 - t0)
+
+    def silent(self, now_s: float) -> bool:
+        """No status for longer than SILENT_S, or 2.5 of the last interval between two (a
+        node on the simulated clock publishes more rarely when the drive runs slower than
+        real time), at ``now_s`` [time.monotonic() s]."""
+        gap = self.received_s - self.prev_received_s if self.prev_values is not None else 0.0
+        return now_s - self.received_s > max(SILENT_S, 2.5 * gap)
 
     @property
     def short_name(self) -> str:
@@ -95,14 +125,16 @@ class GraphStatus:
         ns = self.nodes.get(node)
         if ns is None:
             ns = self.nodes[node] = NodeStatus(node)
+        received_s = time.monotonic() if now_s is None else now_s
         if st["values"] and ns.values and stamp_s > ns.stamp_s:
             ns.prev_values, ns.prev_stamp_s = ns.values, ns.stamp_s
+            ns.prev_received_s = ns.received_s
         ns.level, ns.message, ns.stamp_s = st["level"], st["message"], stamp_s
         if st["values"]:
             # merged: a fault report carries only some of the keys (the counters, not the
             # drive time); the others keep their last value
             ns.values = {**ns.values, **st["values"]}
-        ns.received_s = time.monotonic() if now_s is None else now_s
+        ns.received_s = received_s
         self.received += 1
         if st["level"] >= 1:
             self.last_problem = {"node": ns.short_name, "level": LEVELS.get(st["level"], "?"),
@@ -123,6 +155,11 @@ class GraphStatus:
             return "fail-passive"
         if life and life != "active":
             return life
+        waiting = plant.values.get("lockstep_waiting_for")
+        if waiting:
+            secs = _num(plant.values, "lockstep_waiting_s")
+            return (f"stalled{'' if secs is None else f' {secs:.0f} s'}, waiting for "
+                    f"{waiting}")
         if msg.startswith("waiting"):
             return "waiting"
         if "u = 0" in msg or "passive" in msg:
@@ -145,6 +182,12 @@ class GraphStatus:
         skipped = _num(pv, "samples_skipped")
         mv = mon.values if mon else {}
         now = time.monotonic()
+        # lockstep: every node but the plant is on the simulated clock (module docstring)
+        lockstep = plant is not None and str(pv.get("lockstep", "")).lower() in ("true", "1")
+        if lockstep:
+            command_rate = plant.rate("cmd_received", now)
+        else:
+            command_rate = ctl.rate("commands", now) if ctl else None
         problem = None
         if self.last_problem:
             problem = {k: v for k, v in self.last_problem.items() if k != "received_s"}
@@ -155,8 +198,11 @@ class GraphStatus:
                            if drive_s is not None and self.speed_kmh else None),
             "total_m": (total_s * self.speed_kmh / 3.6
                         if total_s and self.speed_kmh else None),
-            "state_rate_hz": plant.rate("published") if plant else None,
-            "command_rate_hz": ctl.rate("commands") if ctl else None,
+            "state_rate_hz": plant.rate("published", now) if plant else None,
+            "command_rate_hz": command_rate,
+            "lockstep": lockstep,
+            "real_time_factor": plant.rate("sim_time_s", now) if lockstep else None,
+            "waiting_for": (pv.get("lockstep_waiting_for") or None) if lockstep else None,
             "steps": steps,
             "held_fraction": missed / steps if missed is not None and steps else None,
             "missed_steps": missed,
@@ -169,7 +215,7 @@ class GraphStatus:
                 "level": LEVELS.get(ns.level, "?"), "message": ns.message,
                 "age_s": round(now - ns.received_s, 1), "stamp_s": ns.stamp_s,
                 "prev_stamp_s": ns.prev_stamp_s if ns.prev_values is not None else None,
-                "rates_hz": {k: ns.rate(k) for k in _RATE_KEYS if ns.rate(k) is not None},
+                "rates_hz": _rates(ns, now, lockstep and ns is not plant),
             } for ns in sorted(self.nodes.values(), key=lambda n: n.node)},
         }
         return out
@@ -178,6 +224,23 @@ class GraphStatus:
 #: counters shown as rates per node in ``seatstack top``
 _RATE_KEYS = ("published", "steps", "commands", "states", "samples", "messages_written",
               "samples_published", "frames_rx")
+
+
+def _rates(ns: NodeStatus, now_s: float, received: bool) -> dict[str, float]:
+    """The :data:`_RATE_KEYS` rates of one node [Hz] (see NodeStatus.rate)."""
+    out = {}
+    for k in _RATE_KEYS:
+        r = ns.rate(k, now_s, received)
+        if r is not None:
+            out[k] = r
+    return out
+
+
+def _lockstep_text(s: dict) -> str:
+    """", lockstep 2.95x real time" (or "" in real time)."""
+    if not s.get("lockstep"):
+        return ""
+    return f", lockstep {_fmt(s.get('real_time_factor'), '.2f')}x real time"
 
 
 def _fmt(v, spec: str, unit: str = "", none: str = "-") -> str:
@@ -194,8 +257,9 @@ def plain_line(s: dict) -> str:
     last = (f"; last {problem['level']} {problem['node']} ({problem['age_s']:.0f} s ago): "
             f"{problem['message']}" if problem else "")
     return (f"drive {drive}{total} s ({dist}) | state {_fmt(s['state_rate_hz'], '.1f')} Hz, "
-            f"command {_fmt(s['command_rate_hz'], '.1f')} Hz | held {held}, skipped "
-            f"{_fmt(s['samples_skipped'], '.0f')} | a_w {_fmt(s['aw_rms'], '.3f')} m/s^2 "
+            f"command {_fmt(s['command_rate_hz'], '.1f')} Hz{_lockstep_text(s)} | held "
+            f"{held}, skipped {_fmt(s['samples_skipped'], '.0f')} | a_w "
+            f"{_fmt(s['aw_rms'], '.3f')} m/s^2 "
             f"({s['comfort'] or '-'}) | plant {s['plant_state']}{last}")
 
 
@@ -220,7 +284,7 @@ def render(s: dict, per_node: bool = False):
         head.add_row("", ProgressBar(total=s["total_s"],
                                      completed=min(s["drive_s"], s["total_s"]), width=40))
     head.add_row("rates", f"state {_fmt(s['state_rate_hz'], '.1f')} Hz   command "
-                          f"{_fmt(s['command_rate_hz'], '.1f')} Hz")
+                          f"{_fmt(s['command_rate_hz'], '.1f')} Hz{_lockstep_text(s)}")
     held = _fmt(None if s["held_fraction"] is None else 100 * s["held_fraction"], ".2f", " %")
     head.add_row("commands", f"held {held} ({_fmt(s['missed_steps'], '.0f')} steps)   "
                              f"skipped samples {_fmt(s['samples_skipped'], '.0f')}")
