@@ -151,6 +151,19 @@ class QosProfile:
             raise BagError(f"QoS profile {dict(data)!r} lacks key {exc}") from None
 
     @classmethod
+    def from_qos(cls, profile: Any) -> QosProfile:
+        """The profile of an rclpy ``QoSProfile`` (a publisher's ``qos_profile``, or what
+        ``get_publishers_info_by_topic`` reports), read by its attributes: enum policies,
+        ``Duration`` lifespans. No rclpy import here."""
+        return cls(
+            history=int(profile.history), depth=int(profile.depth),
+            reliability=int(profile.reliability), durability=int(profile.durability),
+            deadline_ns=profile.deadline.nanoseconds, lifespan_ns=profile.lifespan.nanoseconds,
+            liveliness=int(profile.liveliness),
+            liveliness_lease_duration_ns=profile.liveliness_lease_duration.nanoseconds,
+            avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+
+    @classmethod
     def coerce(cls, value: QosProfile | Mapping[str, Any]) -> QosProfile:
         """Accept a :class:`QosProfile` or a rosbag2-style mapping."""
         if isinstance(value, QosProfile):

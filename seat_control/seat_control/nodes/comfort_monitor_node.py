@@ -6,8 +6,10 @@ publishes, as std_msgs/Float64 for plotting: /comfort/aw (each weighted sample),
 ``publish_rate_hz``: /comfort/running_rms (tau = 1 s), /comfort/aw_rms (cumulative),
 /comfort/mtvv, /comfort/vdv, /comfort/crest_factor; plus the comfort labels, A(8) and the
 input checks on /diagnostics. With ``bag_dir`` set it also logs what it publishes to its own
-rosbag2 MCAP. Bad samples (NaN/Inf, wrong frame, stamps backwards or in the future,
-undecodable bytes) are dropped and counted, never weighted.
+rosbag2 MCAP, each topic with the QoS its publisher offers (``offered_qos_profiles``, as
+the graph recorder stores them; ``ros2 bag play`` replays a topic with them). Bad samples
+(NaN/Inf, wrong frame, stamps backwards or in the future, undecodable bytes) are dropped and
+counted, never weighted.
 
 CPU (the node shares a 2-core machine with the 1 kHz loop): one timer (``_DRAIN_S``, at
 most 100 ms) takes every pending IMU sample as raw CDR bytes (no Python message objects),
@@ -275,6 +277,7 @@ class ComfortMonitorNode(Node):
     def _open_bag(self, bag_dir: str):
         from pathlib import Path
 
+        from seat_common.bag.qos import QosProfile
         from seat_common.bag.writer import BagWriter  # the shared rosbag2 MCAP writer
         # A restarted monitor never overwrites its earlier bag: it opens <bag_dir>_1, _2, ...
         base, i = Path(bag_dir), 0
@@ -291,10 +294,12 @@ class ComfortMonitorNode(Node):
             raise StartupError(f"comfort_monitor: {exc}") from None
         ns = self.get_namespace().rstrip("/")
         self._bag_names = {}
+        pubs = {"aw": self.pub_aw, **self.pubs, "diagnostics": self.diag.publisher}
         for name in ("aw",) + _METRIC_TOPICS + ("diagnostics",):
             rel = getattr(TOPICS, name)
             full = rel if rel.startswith("/") else f"{ns}/{rel}"
-            w.add_topic(full, RECORDED_TOPICS[rel])
+            w.add_topic(full, RECORDED_TOPICS[rel],
+                        offered_qos=[QosProfile.from_qos(pubs[name].qos_profile)])
             self._bag_names[name] = full
         return w
 

@@ -118,13 +118,7 @@ def take_raw_batch(subscription: Any, limit: int, datas: list, recv_ns: list, sr
 
 def offered_qos(profile: Any) -> OfferedQos:
     """Plain :class:`seat_common.bag.qos.QosProfile` from an rclpy ``QoSProfile``."""
-    return OfferedQos(
-        history=int(profile.history), depth=int(profile.depth),
-        reliability=int(profile.reliability), durability=int(profile.durability),
-        deadline_ns=profile.deadline.nanoseconds, lifespan_ns=profile.lifespan.nanoseconds,
-        liveliness=int(profile.liveliness),
-        liveliness_lease_duration_ns=profile.liveliness_lease_duration.nanoseconds,
-        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+    return OfferedQos.from_qos(profile)
 
 
 @dataclass(frozen=True)
