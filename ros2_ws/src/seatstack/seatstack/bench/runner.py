@@ -12,6 +12,10 @@ launcher, as ``seatstack run`` is), and its CPU is read by
 process and the launcher's main thread, in % of one core, beside the targets of the nodes
 around the loop (:data:`~seatstack.launch.cpu.TARGETS_PERCENT`). The naive baseline graph is
 started process by process and read with psutil from 8 s after its start.
+
+A lockstep drive (``lockstep=True``, ``seatstack bench --lockstep``) is measured by
+:func:`lockstep_figures`: its real-time factor (simulated time over the wall time of the
+stepping, start-up excluded) and the CPU the whole graph spends per step.
 """
 from __future__ import annotations
 
@@ -29,7 +33,7 @@ from ..launch.cpu import TARGETS_PERCENT, DriveCpuWatch
 from ..launch.graph import BRIDGE_NODE, NODES, RunOptions, build_params, write_params
 from ..launch.processes import ProcessLauncher, graph_env
 
-__all__ = ["run_variant", "stats_from_record", "cpu_hog"]
+__all__ = ["run_variant", "stats_from_record", "lockstep_figures", "cpu_hog"]
 
 
 def _pct(a: np.ndarray) -> dict:
@@ -65,6 +69,43 @@ def stats_from_record(rec: dict, duration_s: float) -> dict:
     }
 
 
+def lockstep_figures(rec: dict, cpu: dict | None, launched_s: float | None = None) -> dict:
+    """Figures of a lockstep drive from the plant's record ``rec`` (``wake_ns``: the
+    monotonic time [ns] each state k was reached, 0 where none; ``dt_ns``) and the CPU of
+    its processes over the stepping window (``cpu``: :func:`_run_ours`'s, whose
+    ``window_t_s`` is on the same monotonic clock); ``launched_s``: time.monotonic() when
+    the launch began.
+
+    ``real_time_factor`` [-]: simulated seconds per wall second from the first step to the
+    last; ``work_ms_per_step``: CPU milliseconds of every process of the graph (the
+    launcher's main thread included) per step of the window, in all and per process (the
+    window ends when the plant's log says the drive is complete, up to 0.2 s after its last
+    step, so the readers' last catch-up counts too); ``startup_s``: from the launch to the
+    first step.
+    """
+    wake = np.asarray(rec["wake_ns"], dtype=np.int64)
+    w = wake[wake > 0]
+    dt_s = int(rec["dt_ns"]) * 1e-9
+    steps = max(len(w) - 1, 0)
+    wall_s = (w[-1] - w[0]) * 1e-9 if steps else float("nan")
+    out = {"steps": steps, "sim_s": steps * dt_s, "wall_s": wall_s,
+           "real_time_factor": steps * dt_s / wall_s if steps and wall_s > 0 else None,
+           "startup_s": (w[0] * 1e-9 - launched_s) if len(w) and launched_s else None,
+           "work_ms_per_step": None, "work_ms_per_step_by_process": {}}
+    win = (cpu or {}).get("window_t_s")
+    pct = (cpu or {}).get("percent") or {}
+    if win and pct:
+        t0, t1 = win
+        n = int(np.count_nonzero((w >= t0 * 1e9) & (w <= t1 * 1e9)))
+        if n:
+            per = {name: v / 100.0 * (t1 - t0) / n * 1e3 for name, v in pct.items()
+                   if v is not None}
+            out["work_ms_per_step_by_process"] = per
+            out["work_ms_per_step"] = sum(per.values())
+            out["window_steps"] = n
+    return out
+
+
 def cpu_hog(n: int, seconds: float) -> list[subprocess.Popen]:
     """``n`` bounded busy-loop processes on this machine only (for the overload run)."""
     code = ("import time\nt=time.monotonic()+%f\nx=0\nwhile time.monotonic()<t:\n"
@@ -75,7 +116,7 @@ def cpu_hog(n: int, seconds: float) -> list[subprocess.Popen]:
 def run_variant(kind: str, duration_s: float, *, compose: bool = False, rt: bool = False,
                 domain_id: int | None = None, workdir: Path | None = None,
                 live: bool = False, status: bool = False, controller: str = "lqr",
-                extra: dict | None = None) -> dict:
+                extra: dict | None = None, lockstep: bool = False) -> dict:
     """Run ``kind`` ("ours" or "baseline") for ``duration_s`` and return its figures.
 
     ``live`` (ours only): with the Foxglove bridge and a viewer process subscribed to every
@@ -83,15 +124,17 @@ def run_variant(kind: str, duration_s: float, *, compose: bool = False, rt: bool
     received. ``status``: the live status display of ``seatstack run``. ``controller``
     (ours only): the control law of our graph; its node's last /diagnostics values are in
     ``out["controller"]``. ``extra`` (ours only): ``{node: {param: value}}`` on top of the
-    defaults, e.g. ``{"recorder": {"storage_preset_profile": "none"}}``."""
+    defaults, e.g. ``{"recorder": {"storage_preset_profile": "none"}}``. ``lockstep`` (ours
+    only): the drive in simulated time; ``out["lockstep"]`` holds :func:`lockstep_figures`."""
     tmp = Path(workdir or tempfile.mkdtemp(prefix=f"seatstack_bench_{kind}_"))
     tmp.mkdir(parents=True, exist_ok=True)
     (tmp / "logs").mkdir(exist_ok=True)
     timing = tmp / "timing.npz"
     viewer: dict = {}
+    launched_s = time.monotonic()
     if kind == "ours":
         usage, cpu = _run_ours(tmp, timing, duration_s, compose, rt, domain_id, live, status,
-                               viewer, controller, extra or {})
+                               viewer, controller, extra or {}, lockstep)
     else:
         usage, cpu = _run_baseline(tmp, timing, duration_s, domain_id), None
     if not timing.exists():
@@ -107,6 +150,8 @@ def run_variant(kind: str, duration_s: float, *, compose: bool = False, rt: bool
         out["viewer"] = viewer
     if kind == "ours":
         out["controller"] = _controller_diagnostics(tmp)
+    if lockstep:
+        out["lockstep"] = lockstep_figures(rec, cpu, launched_s)
     out["workdir"] = str(tmp)
     return out
 
@@ -140,7 +185,7 @@ MODULES = {n.module: n.name for n in NODES} | {"seatstack.nodes.composed": "comp
 def _run_ours(tmp: Path, timing: Path, duration_s: float, compose: bool, rt: bool,
               domain_id: int | None, live: bool = False, status: bool = False,
               viewer_out: dict | None = None, controller: str = "lqr",
-              extra: dict | None = None) -> tuple[dict, dict]:
+              extra: dict | None = None, lockstep: bool = False) -> tuple[dict, dict]:
     """Our graph exactly as ``seatstack run`` starts it (its ``launch_graph``), with the
     plant's timing record on; CPU of every process over the stepping window."""
     import json
@@ -152,7 +197,7 @@ def _run_ours(tmp: Path, timing: Path, duration_s: float, compose: bool, rt: boo
                      rt=rt, extra={**(extra or {}),
                                    "seat_sim": {**(extra or {}).get("seat_sim", {}),
                                                 "timing_file": str(timing)}}, live=live,
-                     live_port=0)
+                     live_port=0, lockstep=lockstep)
     viewers: list[subprocess.Popen] = []
 
     def connect(url: str) -> None:
@@ -184,7 +229,7 @@ def _run_ours(tmp: Path, timing: Path, duration_s: float, compose: bool, rt: boo
                 raise RuntimeError("the viewer did not end with the bridge") from None
     usage = {n: {"cpu_percent": watch.cpu_percent.get(n), "rss_mb": watch.rss_mb.get(n, 0.0)}
              for n in watch.pids}
-    cpu = {"window_s": watch.window_s,
+    cpu = {"window_s": watch.window_s, "window_t_s": watch.window_t_s,
            "percent": dict(watch.cpu_percent), "work_percent": dict(watch.work_percent),
            "target_percent": {n: TARGETS_PERCENT.get(n) for n in watch.pids}}
     return usage, cpu

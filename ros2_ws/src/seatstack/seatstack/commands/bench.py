@@ -1,11 +1,18 @@
 """``seatstack bench``: the whole graph for ``--duration`` s, then the naive baseline graph
 for the same time, measured the same way; figures side by side with ratios. Our graph is
 started by ``seatstack run``'s own launcher code, and the CPU of each of its processes (the
-launcher included) is printed beside its target."""
+launcher included) is printed beside its target.
+
+``--lockstep``: a lockstep drive of ``--duration`` s of simulated time instead (with the LQR,
+and with ``--controller`` beside it), no baseline: its real-time factor (simulated s per wall
+s of the stepping, start-up excluded) and the CPU of the whole graph per step, printed and
+written as JSON and a Markdown table into ``benchmarks/results/``
+(:func:`write_lockstep_results`)."""
 from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 from ..errors import SeatstackError
 from ._controllers import ControllerOption
@@ -37,6 +44,13 @@ def add_parser(p) -> None:
                              "beside the LQR run of the same bench, with the MPC's solve "
                              "times (docs/performance.md, 'The MPC in the loop') [lqr: only "
                              "the LQR]")
+    p.add_argument("--lockstep", action="store_true",
+                   help="a lockstep drive of --duration s of simulated time instead, no "
+                        "baseline: its real-time factor and CPU per step, also written to "
+                        "--results (docs/performance.md)")
+    p.add_argument("--results", default=None, metavar="DIR",
+                   help="--lockstep: where its JSON and Markdown go [benchmarks/results of "
+                        "the source tree, else of the working directory]")
     p.add_argument("--quiet", action="store_true", help="no status display")
     p.add_argument("--domain-id", type=int, default=None)
 
@@ -56,6 +70,11 @@ def run(args) -> int:
     if args.controller not in CONTROLLERS:
         raise SeatstackError(f"--controller must be one of {', '.join(CONTROLLERS)}, got "
                              f"{args.controller!r}")
+    if args.lockstep:
+        if args.live or args.compose:
+            raise SeatstackError("--lockstep measures the drive as `seatstack run --lockstep` "
+                                 "starts it: without --live and --compose")
+        return _run_lockstep(args)
     from ..bench.runner import cpu_hog, run_variant
     hogs = cpu_hog(args.load, 3 * args.duration + 120) if args.load else []
     try:
@@ -91,6 +110,128 @@ def run(args) -> int:
     if other is not None:
         _print_controller(result, other, args.controller)
     return 0
+
+
+def _run_lockstep(args) -> int:
+    """``--lockstep``: the LQR drive, and the ``--controller`` one beside it."""
+    from ..bench.runner import cpu_hog, run_variant
+    names = ["lqr"] + ([args.controller] if args.controller != "lqr" else [])
+    hogs = cpu_hog(args.load, len(names) * (20 * args.duration + 120)) if args.load else []
+    runs = {}
+    try:
+        for name in names:
+            runs[name] = run_variant("ours", args.duration, rt=args.rt,
+                                     domain_id=args.domain_id, lockstep=True, controller=name,
+                                     status=not args.json and not args.quiet)
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    result = {"mode": {"lockstep": True, "rt": args.rt, "load": args.load,
+                       "duration_s": args.duration},
+              "drives": {n: _lockstep_summary(r) for n, r in runs.items()}}
+    paths = write_lockstep_results(result, args.results)
+    if args.json:
+        print(json.dumps(result, indent=1))
+        return 0
+    for line in lockstep_table(result):
+        print(line)
+    print("results: " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def _lockstep_summary(r: dict) -> dict:
+    """The figures of one lockstep drive worth keeping (bench.runner.lockstep_figures, the
+    commands answered, the MPC's solve times)."""
+    ls = dict(r["lockstep"])
+    ls["missed_steps"] = r.get("missed_steps")
+    ls["lost_commands"] = r.get("lost_commands")
+    ls["latency_ms"] = r.get("latency_ms")
+    c = r.get("controller") or {}
+    ls["controller"] = {k: c[k] for k in c if k.startswith("mpc_")}
+    return ls
+
+
+def lockstep_table(result: dict) -> list[str]:
+    """``--lockstep``'s figures, one column per drive, as Markdown table lines."""
+    m = result["mode"]
+    drives = result["drives"]
+    names = list(drives)
+    head = (f"lockstep drives of {m['duration_s']:g} s (simulated)"
+            f"{', real-time settings' if m['rt'] else ', normal scheduling'}"
+            f"{', ' + str(m['load']) + ' CPU hogs' if m['load'] else ''}")
+
+    def fmt(v, spec):
+        return "n/a" if v is None else f"{v:{spec}}"
+    rows = [("steps", "steps", "d"), ("wall time of the stepping [s]", "wall_s", ".2f"),
+            ("real-time factor [-]", "real_time_factor", ".2f"),
+            ("work per step [ms CPU]", "work_ms_per_step", ".3f"),
+            ("start-up [s]", "startup_s", ".1f"),
+            ("missed steps", "missed_steps", "d")]
+    lines = [head, "", "| figure | " + " | ".join(names) + " |",
+             "|---|" + "---:|" * len(names)]
+    for label, key, spec in rows:
+        lines.append(f"| {label} | " + " | ".join(fmt(drives[n].get(key), spec)
+                                                  for n in names) + " |")
+    procs = []
+    for n in names:
+        procs += [p for p in drives[n]["work_ms_per_step_by_process"] if p not in procs]
+    for p in procs:
+        lines.append(f"| {p} [ms CPU per step] | " + " | ".join(
+            fmt(drives[n]["work_ms_per_step_by_process"].get(p), ".3f") for n in names)
+            + " |")
+    return lines
+
+
+def _source_tree() -> Path | None:
+    """The git work tree holding this package, if it is one."""
+    import subprocess
+    here = Path(__file__).resolve().parent
+    try:
+        top = subprocess.run(["git", "-C", str(here), "rev-parse", "--show-toplevel"],
+                             capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return Path(top.stdout.strip()) if top.returncode == 0 and top.stdout.strip() else None
+
+
+def _commit(tree: Path | None) -> dict:
+    """The commit of ``tree`` and whether tracked files differ from it."""
+    import subprocess
+    if tree is None:
+        return {"commit": None, "dirty": None}
+
+    def git(*a):
+        return subprocess.run(["git", "-C", str(tree), *a], capture_output=True, text=True,
+                              timeout=10).stdout.strip()
+    return {"commit": git("rev-parse", "HEAD") or None,
+            "dirty": bool(git("status", "--porcelain", "--untracked-files=no"))}
+
+
+def write_lockstep_results(result: dict, where: str | None = None) -> list[Path]:
+    """Write ``result`` (with the commit, the machine and the date added) as
+    ``lockstep_<UTC time>.json`` and ``.md`` into ``where`` (default: benchmarks/results of
+    the source tree, else of the working directory); returns the two paths."""
+    import datetime
+    import os
+    import socket
+    tree = _source_tree()
+    out = Path(where) if where else (tree or Path.cwd()) / "benchmarks" / "results"
+    out.mkdir(parents=True, exist_ok=True)
+    now = datetime.datetime.now(datetime.timezone.utc)
+    doc = {**_commit(tree), "machine": {"hostname": socket.gethostname(),
+                                        "nproc": os.cpu_count()},
+           "date": now.isoformat(timespec="seconds"), **result}
+    stem = f"lockstep_{now.strftime('%Y%m%dT%H%M%SZ')}"
+    js, md = out / f"{stem}.json", out / f"{stem}.md"
+    js.write_text(json.dumps(doc, indent=1) + "\n")
+    commit = (doc["commit"] or "unknown")[:10] + (" (with local changes)" if doc["dirty"]
+                                                  else "")
+    md.write_text("\n".join(
+        [f"# seatstack bench --lockstep, {doc['date']}", "",
+         f"commit {commit}; {doc['machine']['hostname']}, {doc['machine']['nproc']} CPUs", ""]
+        + lockstep_table(result)) + "\n")
+    return [js, md]
 
 
 def _print_controller(ours: dict, other: dict, name: str) -> None:

@@ -182,6 +182,7 @@ class DriveCpuWatch(threading.Thread):
         self.stop = threading.Event()
         self.pids: dict[str, int] = {}
         self.window_s: float | None = None
+        self.window_t_s: tuple[float, float] | None = None   # its start, end (monotonic) [s]
         self.cpu_percent: dict[str, float | None] = {}
         self.work_percent: dict[str, float | None] = {}
         self.rss_mb: dict[str, float] = {}       # peak resident memory per process [MiB]
@@ -224,6 +225,7 @@ class DriveCpuWatch(threading.Thread):
         if at_end is None:
             return
         self.window_s = at_end.t_s - a.t_s
+        self.window_t_s = (a.t_s, at_end.t_s)
         self.cpu_percent = CpuSampler.between(a, at_end)
         # the launcher's work stops at the end of the drive (then it stops the graph)
         last["launcher"] = at_end.cpu_s.get("launcher")
