@@ -6,7 +6,9 @@ from any log. Gains are designed at start-up from the ROS parameters (Bryson wei
 plant parameters, as in the paper), or taken from ``K`` or the ``lqr-paper`` preset.
 Changing a weight at runtime redesigns K on a worker thread and swaps it in atomically
 between two cycles. A stale state (no sample for ``state_timeout_s``) or a non-finite one
-makes the node output u = 0 and report ERROR on /diagnostics.
+makes the node output u = 0 and report ERROR on /diagnostics, unless the plant's own last
+status there says that its drive has ended: then the silence is the end of the drive, logged
+and reported at INFO (level OK, "drive ended: ...").
 """
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ import threading
 import time
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
 from sensor_msgs.msg import JointState
 
@@ -39,6 +42,15 @@ __all__ = ["ControllerNode", "CONTROLLER_PARAMS", "main"]
 
 #: With the estimator every sample matters (the filter integrates them): best effort, deep.
 KALMAN_SUB = QosSpec("best_effort", "volatile", 50)
+#: The plants' statuses on /diagnostics, taken by the watchdog: best effort (a reliable
+#: reader would make a plant's last flush wait on a killed controller), a few seconds deep.
+PLANT_STATUS_SUB = QosSpec("best_effort", "volatile", 50)
+#: The plant nodes (the simulator, the hardware driver) whose status says the drive ended.
+PLANT_NODES = ("seat_sim", "seat_driver")
+#: How long a stale state waits for the plant's word before it is an ERROR [s]: a plant
+#: sends its last status right after its last state (the driver after flushing its samples);
+#: a plant that stops mid-drive sends none, and a state that comes again decides at once.
+END_OF_DRIVE_WAIT_S = 2.0
 
 _DESIGN_KEYS = ("controller", "y_max", "alpha", "delta", "K", "skyhook_c") + tuple(
     s.name for s in PLANT_PARAMS)
@@ -161,6 +173,15 @@ class ControllerNode(ManagedNode):
                                           daemon=True)
         self._designer.start()
         self.add_on_set_parameters_callback(self._on_params)
+        # the plant's statuses, polled by the watchdog and the status timer (no executor):
+        # its last one says whether the silence after its last state is the end of the drive
+        self.plant_status = PolledSubscription(self, DiagnosticArray, "/diagnostics",
+                                               qos_profile(PLANT_STATUS_SUB))
+        ns = self.get_namespace().rstrip("/")
+        self._plant_ids = {f"{ns}/{n}" for n in PLANT_NODES}
+        self.drive_ended: str | None = None     # "drive ended: ..." while the plant says so
+        self._stale_report = None    # (monotonic s, age s, counters) awaiting the plant's word
+        self._status_lock = threading.Lock()
         self.create_timer(1.0, self._publish_diagnostics)
         self._running = True
         self._thread = threading.Thread(target=self._loop, name="controller_loop", daemon=True)
@@ -220,7 +241,13 @@ class ControllerNode(ManagedNode):
         if self._thread.is_alive():
             self._thread.join(timeout=1.0)
         self.state_sub.destroy()
-        flush_publishers([self.pub], timeout_s=5.0)   # the last commands reach the recorder
+        try:
+            self._stale_verdict(final=True)   # a stale state still waiting: decided now
+        except Exception:                      # noqa: BLE001  (the context may be gone)
+            pass
+        self.plant_status.destroy()
+        # the last commands (and statuses) reach the recorder
+        flush_publishers([self.pub, self.diag.publisher], timeout_s=5.0)
 
     def _loop(self) -> None:
         applied = self._rt_applied + apply_rt_params(self, self.cfg, threading.get_native_id(),
@@ -525,8 +552,13 @@ class ControllerNode(ManagedNode):
         # stamped with the last state, would replace the real answer in the plant's queue
         if self.last_state_mono == 0.0 or self.cfg["lockstep"]:
             return
-        age = time.monotonic() - self.last_state_mono
-        if age > self.cfg["state_timeout_s"] and not self.stale:
+        if self.stale:
+            self._stale_verdict()        # the plant's word may have come meanwhile
+            return
+        now = time.monotonic()
+        age = now - self.last_state_mono
+        if age > self.cfg["state_timeout_s"]:
+            self._stale_verdict()        # an earlier one that states ended: ERROR now
             self.stale = True
             self.counters["stale_events"] += 1
             # a notice, not an answer (vector.x, interfaces.CMD_NOTICE_PASSIVE): u = 0 with the
@@ -534,8 +566,48 @@ class ControllerNode(ManagedNode):
             self.pub.publish(self.cmd_cdr.encode(self.last_sec, self.last_nanosec,
                                                  CMD_NOTICE_PASSIVE, 0.0, 0.0))
             self.last_u = 0.0            # what the plant applies once its timeout ends
-            self.diag.publish(ERROR, f"stale state: no {TOPICS.state} for {age * 1e3:.0f} ms; "
-                              "output u = 0", dict(self.counters))
+            # ERROR, unless the plant's last status says its drive has ended (_stale_verdict)
+            self._stale_report = (now, age, dict(self.counters))
+            self._stale_verdict()
+
+    def _poll_plant(self) -> None:
+        """Take the pending /diagnostics statuses (caller holds ``_status_lock``); from this
+        namespace's plant's newest, set ``drive_ended`` (its text) if that status says its
+        drive has ended, else None: the simulator's sim_time_s >= drive_duration_s > 0, the
+        driver's device flag DRIVE_COMPLETE (``hw_flags``). INFO once when the plant says
+        so."""
+        while (r := self.plant_status.take()) is not None:
+            for st in r[0].status:
+                if st.hardware_id not in self._plant_ids:
+                    continue
+                v = {kv.key: kv.value for kv in st.values}
+                try:
+                    end_s, t_s = float(v.get("drive_duration_s", 0)), float(v["sim_time_s"])
+                except (KeyError, ValueError):
+                    end_s = t_s = 0.0
+                done = 0 < end_s <= t_s or "DRIVE_COMPLETE" in v.get("hw_flags", "").split("|")
+                text = (f"drive ended: {st.hardware_id.rsplit('/', 1)[-1]} finished its "
+                        f"{t_s:g} s drive; output u = 0") if done else None
+                if text and not self.drive_ended:
+                    self.get_logger().info(text)
+                self.drive_ended = text
+
+    def _stale_verdict(self, final: bool = False) -> None:
+        """Report the stale state waiting in ``_stale_report``: OK ("drive ended: ...") if
+        the plant's newest status says its drive has ended, else ERROR -- once states come
+        again, ``END_OF_DRIVE_WAIT_S`` after it began, or now (``final``, at exit)."""
+        with self._status_lock:
+            if self._stale_report is None:
+                return
+            self._poll_plant()
+            t0, age, counters = self._stale_report
+            if self.drive_ended:
+                self._stale_report = None
+                self.diag.publish(OK, self.drive_ended, counters)
+            elif final or not self.stale or time.monotonic() - t0 >= END_OF_DRIVE_WAIT_S:
+                self._stale_report = None
+                self.diag.publish(ERROR, f"stale state: no {TOPICS.state} for "
+                                  f"{age * 1e3:.0f} ms; output u = 0", counters)
 
     def _publish_diagnostics(self) -> None:
         c = self.counters
@@ -550,8 +622,17 @@ class ControllerNode(ManagedNode):
                           mpc_solve_p99_ms=round(p99 * 1e3, 4),
                           mpc_solve_max_ms=round(law.solve_s_max * 1e3, 4))
         values["lifecycle"] = self.lifecycle_state
+        self._stale_verdict()            # a stale state waiting for the plant's word
+        with self._status_lock:
+            self._poll_plant()
+            ended, waiting = self.drive_ended, self._stale_report is not None
         if not self.active:
             level, msg = WARN, f"lifecycle {self.lifecycle_state}: not answering states"
+        elif ended:
+            level, msg = OK, ended
+        elif self.stale and waiting:
+            level, msg = WARN, (f"no {TOPICS.state}; output u = 0; waiting for the plant's "
+                                "status (the end of the drive, or a stale state)")
         elif self.stale:
             level, msg = ERROR, f"stale state: no {TOPICS.state}; output u = 0"
         elif self.last_state_mono == 0.0:
