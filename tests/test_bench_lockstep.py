@@ -56,4 +56,5 @@ def test_the_results_are_json_with_commit_machine_date_and_a_markdown_table(tmp_
     assert "| figure | lqr | mpc |" in text
     assert "| real-time factor [-] | 2.00 | 0.50 |" in text
     assert f"| seat_sim [ms CPU per step] | {0.5 / 2001 * 1e3:.3f} |" in text
-    assert js.stem == md.stem and js.parent.name == "results"
+    assert js.name == "bench_lockstep.json" and md.name == "bench_lockstep.md"
+    assert js.parent.name == "results"

@@ -210,8 +210,9 @@ def _commit(tree: Path | None) -> dict:
 
 def write_lockstep_results(result: dict, where: str | None = None) -> list[Path]:
     """Write ``result`` (with the commit, the machine and the date added) as
-    ``lockstep_<UTC time>.json`` and ``.md`` into ``where`` (default: benchmarks/results of
-    the source tree, else of the working directory); returns the two paths."""
+    ``bench_lockstep.json`` and ``.md`` into ``where`` (default: benchmarks/results of the
+    source tree, else of the working directory), over the last run's (git keeps the
+    history); returns the two paths."""
     import datetime
     import os
     import socket
@@ -222,8 +223,7 @@ def write_lockstep_results(result: dict, where: str | None = None) -> list[Path]
     doc = {**_commit(tree), "machine": {"hostname": socket.gethostname(),
                                         "nproc": os.cpu_count()},
            "date": now.isoformat(timespec="seconds"), **result}
-    stem = f"lockstep_{now.strftime('%Y%m%dT%H%M%SZ')}"
-    js, md = out / f"{stem}.json", out / f"{stem}.md"
+    js, md = out / "bench_lockstep.json", out / "bench_lockstep.md"
     js.write_text(json.dumps(doc, indent=1) + "\n")
     commit = (doc["commit"] or "unknown")[:10] + (" (with local changes)" if doc["dirty"]
                                                   else "")
