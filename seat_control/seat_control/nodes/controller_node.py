@@ -22,7 +22,8 @@ from geometry_msgs.msg import Vector3Stamped
 from sensor_msgs.msg import JointState
 
 from seat_control.controllers import (CONTROLLERS, DEFAULT_SKYHOOK_C, StateFeedback,
-                                      feedback_command, make_controller)
+                                      level_feedback, make_controller)
+from seat_control.level import DEFAULT_LEVEL_CORNER_HZ, MAX_LEVEL_CORNER_HZ
 from seat_control.lqr import PAPER_WEIGHTS, BrysonWeights
 from seat_common.lifecycle import LIFECYCLE_PARAMS, ManagedNode
 from seat_common.loop import freeze_gc
@@ -52,7 +53,8 @@ PLANT_NODES = ("seat_sim", "seat_driver")
 #: a plant that stops mid-drive sends none, and a state that comes again decides at once.
 END_OF_DRIVE_WAIT_S = 2.0
 
-_DESIGN_KEYS = ("controller", "y_max", "alpha", "delta", "K", "skyhook_c") + tuple(
+_DESIGN_KEYS = ("controller", "y_max", "alpha", "delta", "K", "skyhook_c",
+                "level_corner_hz") + tuple(
     s.name for s in PLANT_PARAMS)
 #: parameters that may change at run time (the rest are read-only): a design key redesigns
 #: the gain, the stroke guard's limit and taper take effect at the next state
@@ -70,6 +72,10 @@ CONTROLLER_PARAMS = (
     ParamSpec("K", [], "explicit gain (7 values, empty = design from the weights)",
               "per state unit", length=7, allow_empty=True),
     ParamSpec("skyhook_c", DEFAULT_SKYHOOK_C, "sky-hook damping coefficient", "N s/m", lo=0.0),
+    ParamSpec("level_corner_hz", DEFAULT_LEVEL_CORNER_HZ,
+              "corner of the road-level reference: the law acts on heights relative to the "
+              "road level tracked from the wheel (0 = off: absolute heights; lqr-paper is "
+              "always on absolute heights)", "Hz", lo=0.0, hi=MAX_LEVEL_CORNER_HZ),
     ParamSpec("stroke_limit_m", 0.05, "seat end stop |z1 - z2|; the command is limited "
               "near it (0 = off)", "m", lo=0.0, hi=0.5),
     ParamSpec("stroke_taper", 0.8, "fraction of the stroke limit where limiting starts", "",
@@ -128,7 +134,8 @@ class ControllerNode(ManagedNode):
         # what the loop thread uses, as one tuple (law, stepwise, K): a redesign swaps it in
         # one assignment, and the loop reads it once per state, so it never mixes two laws
         self.running = (self.law, self.stepwise, self.K)
-        feedback_command(self.K, np.zeros(7))   # compile / load the kernel before the loop
+        self._xc = np.zeros(7)                  # the state relative to the road level
+        _state_feedback_warm_up()               # compile / load the kernels before the loop
         _warm_up(self.law)
         # estimator: kalman -- the filter (SteadyStateKalman), the matcher that assembles its
         # measurement y from the sensor topics by stamp, and those topics' subscriptions
@@ -190,7 +197,9 @@ class ControllerNode(ManagedNode):
     def _sample_qos(self) -> QosSpec:
         """QoS of the sample subscriptions: with the estimator every sample matters (deep);
         in lockstep none may be lost (reliable)."""
-        base = KALMAN_SUB if self.cfg["estimator"] == "kalman" else CONTROL_SUB
+        # a law with memory (the filter, a PID, the road level) wants every sample too
+        deep = self.cfg["estimator"] == "kalman" or _has_memory(self.running[0])
+        base = KALMAN_SUB if deep else CONTROL_SUB
         if self.cfg["lockstep"]:
             return QosSpec("reliable", base.durability, base.depth)
         return base
@@ -215,15 +224,13 @@ class ControllerNode(ManagedNode):
         self.get_logger().info(f"configured {_describe(self.law, self.K)}")
 
     def _stateful(self) -> bool:
-        law, stepwise, _K = self.running
-        return stepwise and getattr(law, "stateful", False)
+        return _has_memory(self.running[0])
 
     def activate_node(self) -> None:
         self.last_state_mono = 0.0      # no watchdog until the first state after activation
         self.stale = False
         law, stepwise, _K = self.running
-        if stepwise:
-            law.reset()                 # a PID starts again from rest, not from before
+        law.reset()                     # a PID, the road level start again from rest
         self.active = True
         if not self._thread.is_alive():
             self._thread.start()
@@ -313,8 +320,11 @@ class ControllerNode(ManagedNode):
             plant = BusSeatParams(**{s.name: cfg[s.name] for s in PLANT_PARAMS})
             kd = design_kalman(plant, seat_kit(cfg["kalman_force_sensor"]),
                                speed_kmh=cfg["kalman_design_speed_kmh"], dt_s=1e-3)
-            kf = SteadyStateKalman(kd, _gain(self.law), stroke_limit_m=cfg["stroke_limit_m"],
-                                   stroke_taper=cfg["stroke_taper"])
+            stepwise = _stepwise(self.law)
+            kf = SteadyStateKalman(kd, _gain(self.law) if stepwise else self.law,
+                                   stroke_limit_m=cfg["stroke_limit_m"],
+                                   stroke_taper=cfg["stroke_taper"],
+                                   level=_OFF if stepwise else self.law.level)
         except ValueError as exc:
             raise StartupError(f"lqr_controller: estimator: {exc}") from None
         kf.warm_up()                        # compile / load the kernels now
@@ -368,23 +378,27 @@ class ControllerNode(ManagedNode):
         return held >= 0
 
     def _kalman_skip(self, msg: JointStateView) -> None:
-        """A state not answered (the loop fell behind): update and predict with the command
-        the plant actually held."""
-        if self._kalman_measure(msg):
-            self.kf.update(self.kf_y)
+        """A state not answered (the loop fell behind): update (the gain laws' road level
+        steps too; a stepwise law steps on the estimate, its u unused) and predict with the
+        command the plant actually held."""
+        if not self._kalman_measure(msg):
+            return
+        law, stepwise, _K = self.running
+        if stepwise:
+            xf = self.kf.update(self.kf_y)
+            law.observe(xf[:7])
             self.kf.predict(self.last_u)
+        else:
+            self.kf.skip(self.kf_y, self.last_u)
 
     def _skip(self, msg: JointStateView) -> None:
-        """A state not answered: the filter sees it (``_kalman_skip``); a law with its own
-        dynamics (the PID: integrator, derivative filter) steps over it too, its u unused,
-        so that its states keep the 1 ms step they assume."""
+        """A state not answered: the filter sees it (``_kalman_skip``); a law with memory
+        observes it (``observe``: the PID steps, its u unused; the road level steps)."""
         if self.kf is not None:
             self._kalman_skip(msg)
             return
-        law, stepwise, _K = self.running
-        if stepwise and getattr(law, "stateful", False):
-            p, v, e = msg.position, msg.velocity, msg.effort
-            law.command(np.array([p[0], v[0], p[1], v[1], p[2], v[2], e[0]]))
+        p, v, e = msg.position, msg.velocity, msg.effort
+        self.running[0].observe(np.array([p[0], v[0], p[1], v[1], p[2], v[2], e[0]]))
 
     def _kalman_command(self, msg: JointStateView, law=None, stepwise: bool | None = None
                         ) -> float:
@@ -411,7 +425,8 @@ class ControllerNode(ManagedNode):
             # in lockstep the plant waits for every answer: the MPC solves to the end, as
             # offline; in real time a solve over its budget answers with the LQR command
             return make_controller(cfg["controller"], plant, w, K, cfg["skyhook_c"],
-                                   realtime=not cfg["lockstep"])
+                                   realtime=not cfg["lockstep"],
+                                   level_corner_hz=cfg["level_corner_hz"])
         except ValueError as exc:
             raise StartupError(f"lqr_controller: {exc}") from None
 
@@ -480,11 +495,15 @@ class ControllerNode(ManagedNode):
         K = _gain(law)
         _warm_up(law)
         stepwise = _stepwise(law)
+        old = self.running[0] if hasattr(self, "running") else None
+        if old is not None and old.level.active and law.level.active:
+            law.level_s[:] = old.level_s    # the road level tracked so far carries over
         with self._lock:
             if stepwise:                    # the guard as it is now (see _set_guard)
                 law.stroke_limit_m, law.stroke_taper = self.stroke_limit_m, self.stroke_taper
             if self.kf is not None:
-                self.kf.set_gain(K)         # validates first, then one reference assignment
+                self.kf.set_gain(law)       # validates first, then one reference assignment
+                self.kf.set_level(law.level if not stepwise else _OFF)
             self.cfg, self.law, self.stepwise, self.K = cfg, law, stepwise, K
             self.running = (law, stepwise, K)   # one reference assignment: old or new law
 
@@ -530,7 +549,8 @@ class ControllerNode(ManagedNode):
             u = law.command(x)
             fallback = getattr(law, "last_fallback", False)
         else:
-            u = feedback_command(K, x, self.stroke_limit_m, self.stroke_taper)
+            u = level_feedback(K, law.level_Af, law.level_Bf, law.level_s, x, self._xc,
+                               self.stroke_limit_m, self.stroke_taper)
         self.last_u = u
         # vector.y: CMD_FALLBACK_LQR when the MPC answered with the LQR command
         y = CMD_FALLBACK_LQR if fallback else 0.0
@@ -643,6 +663,22 @@ class ControllerNode(ManagedNode):
         else:
             level, msg = OK, f"running {self.law.name}"
         self.diag.publish(level, msg, values)
+
+
+_OFF = make_controller("passive").level
+
+
+def _has_memory(law) -> bool:
+    """A law whose answer depends on the states before (a PID, a road-level reference):
+    every state must reach it, answered or not."""
+    return getattr(law, "stateful", False) or law.level.active
+
+
+def _state_feedback_warm_up() -> None:
+    """Compile (or load) the state feedback's kernel before the loop."""
+    law = make_controller("lqr")
+    level_feedback(law.K, law.level_Af, law.level_Bf, law.level_s.copy(), np.zeros(7),
+                   np.zeros(7), 0.05, 0.8)
 
 
 def _stepwise(law) -> bool:

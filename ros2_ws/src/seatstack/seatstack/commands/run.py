@@ -39,6 +39,10 @@ def add_parser(p) -> None:
     p.add_argument("--speed", type=float, default=100.0, help="bus speed in km/h [100]")
     p.add_argument("--controller", default="lqr", metavar="NAME", action=ControllerOption,
                    help_text="the control law, {names} [lqr]", describe=True)
+    p.add_argument("--level-corner", type=float, default=None, metavar="HZ",
+                   help="corner of the controller's road-level reference: it acts on heights "
+                        "relative to the road level it tracks (0: absolute heights, as the "
+                        "paper; lqr-paper always; docs/controllers.md) [0.15]")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--duration", type=float, default=None, help="drive time in s [20]")
     g.add_argument("--distance", type=float, default=None, help="drive distance in m")
@@ -292,6 +296,16 @@ def _watch(launcher: ProcessLauncher, main_proc, drive_s: float, extra_wait_s: f
         time.sleep(0.1)
 
 
+def _extra(args) -> dict:
+    """{node: {param: value}} the CLI sets beyond RunOptions' own fields."""
+    extra: dict = {}
+    if args.storage_preset:
+        extra["recorder"] = {"storage_preset_profile": args.storage_preset}
+    if args.level_corner is not None:
+        extra["lqr_controller"] = {"level_corner_hz": args.level_corner}
+    return extra
+
+
 def run(args) -> int:
     opt = RunOptions(road=args.road, speed_kmh=args.speed, controller=args.controller,
                      duration_s=args.duration, distance_m=args.distance, seed=args.seed,
@@ -300,8 +314,7 @@ def run(args) -> int:
                      namespace=args.namespace, plant=args.plant, estimator=args.estimator,
                      rt=args.rt, lockstep=args.lockstep, live=args.live,
                      live_port=args.live_port, network=args.network,
-                     extra={"recorder": {"storage_preset_profile": args.storage_preset}}
-                     if args.storage_preset else {})
+                     extra=_extra(args))
     # SIGTERM (systemd, docker stop, kill) stops the graph like Ctrl-C instead of killing
     # only the launcher and leaving its nodes running. SIGINT is Ctrl-C even when the parent
     # started us with it ignored or blocked (a shell's background job, a supervisor): the
@@ -331,7 +344,8 @@ def run(args) -> int:
     ctl = params["lqr_controller"]["ros__parameters"]
     summary = summarize_run(run_dir, opt, offline=not args.no_offline, estimator=estimator,
                             kalman_design_speed_kmh=ctl.get("kalman_design_speed_kmh", 80.0),
-                            kalman_force_sensor=ctl.get("kalman_force_sensor", False))
+                            kalman_force_sensor=ctl.get("kalman_force_sensor", False),
+                            level_corner_hz=ctl.get("level_corner_hz"))
     print_summary(summary)
     return 0
 
