@@ -18,7 +18,11 @@ from pathlib import Path
 
 import pytest
 
+from seat_control.controllers import CONTROLLERS
+
 CLI = [sys.executable, "-m", "seatstack.cli"]
+#: the one table of the controllers, as every error lists it
+CTLS = ", ".join(CONTROLLERS)
 
 
 def _node(module: str, *ros_args: str) -> list[str]:
@@ -46,8 +50,7 @@ CASES = [
     ("param-sim-unknown-key", _node(SIM, "--params-file", "{d}/sim_typo.yaml"), 2,
      "ERROR: seat_sim: unknown parameter 'dration_s' (declared: {sim_declared})"),
     ("param-controller-choice", _node(CTL, "-p", "controller:=pdi"), 2,
-     "ERROR: lqr_controller: parameter controller must be one of lqr, lqr-paper, mpc, pid, "
-     "skyhook, passive, got 'pdi'"),
+     f"ERROR: lqr_controller: parameter controller must be one of {CTLS}, got 'pdi'"),
     ("param-controller-gain", _node(CTL, "-p", "K:=[1.0,2.0]"), 2,
      "ERROR: lqr_controller: parameter K must have 7 values, got [1.0, 2.0]"),
     ("param-controller-delta", _node(CTL, "-p", "delta:=0.0"), 2,
@@ -102,8 +105,7 @@ CASES = [
     ("run-road", CLI + ["run", "--bag", "{run}", "--road", "Q"], 2,
      f"ERROR: unknown road class 'Q'; valid names (case-insensitive): {CLASSES}"),
     ("run-controller", CLI + ["run", "--bag", "{run}", "--controller", "pdi"], 2,
-     "ERROR: --controller must be one of lqr, lqr-paper, mpc, pid, skyhook, passive, got "
-     "'pdi'"),
+     f"ERROR: --controller must be one of {CTLS}, got 'pdi'"),
     ("run-duration", CLI + ["run", "--bag", "{run}", "--duration", "0"], 2,
      "ERROR: --duration must be a finite number > 0 s, got 0.0"),
     ("run-seed", CLI + ["run", "--bag", "{run}", "--seed", "-1"], 2,
