@@ -364,6 +364,21 @@ def flush_publishers(publishers, timeout_s: float = 10.0) -> list[str]:
     return missing
 
 
+def unacknowledged(publishers) -> list[str]:
+    """The topics of ``publishers`` that some reliable reader has not acknowledged all of
+    yet (a look, no wait): what a flush_publishers in progress is waiting for."""
+    from rclpy.duration import Duration
+    zero = Duration(nanoseconds=0)
+    out = []
+    for pub in publishers:
+        try:
+            if not pub.wait_for_all_acked(zero):
+                out.append(pub.topic_name)
+        except Exception:            # destroyed meanwhile, or the context is gone
+            continue
+    return out
+
+
 def middleware_threads() -> list[int]:
     """Thread ids of this process's Fast DDS threads (``dds.shm.<port>``, ``dds.udp.<port>``,
     ``dds.ev.<n>``, ...: the receive threads that move a sample into a reader)."""

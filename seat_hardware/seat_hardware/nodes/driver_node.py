@@ -59,7 +59,8 @@ from seat_common.node import (ERROR, LOCKSTEP_CLOCK_PARAM, LOCKSTEP_FLUSH_STEPS,
                      LOCKSTEP_STALL_S, LOCKSTEP_WAIT_ANSWER, LOCKSTEP_WAIT_DEVICE,
                      LOCKSTEP_WAIT_READERS, OK, WARN, Diagnostics,
                      StartupError, apply_rt_params, apply_rt_settings, declare_params,
-                     flush_publishers, mark_finished, qos_profile, run_node)
+                     flush_publishers, mark_finished, qos_profile, run_node,
+                     unacknowledged)
 from seat_common.polling import PolledSubscription, SubscriptionWaiter
 from seat_common.loop import LatencyRing, freeze_gc
 from seat_common.messages import imu_message
@@ -748,6 +749,8 @@ class DriverNode(ManagedNode):
                 what = LOCKSTEP_WAIT_ANSWER if self.rules.j < self._k else LOCKSTEP_WAIT_DEVICE
             waited_s = time.monotonic() - since if since else 0.0
             stalled = what if waited_s >= LOCKSTEP_STALL_S else ""
+            if stalled == LOCKSTEP_WAIT_READERS:
+                stalled += " of " + (", ".join(unacknowledged(self._sample_pubs())) or "-")
             v.update(lockstep=True, lockstep_waiting_for=stalled,
                      lockstep_waiting_s=round(waited_s, 1) if stalled else 0.0)
         if self.exit_code:

@@ -35,7 +35,7 @@ from seat_common.node import (ERROR, LOCKSTEP_CLOCK_PARAM, LOCKSTEP_FLUSH_S,
                               LOCKSTEP_FLUSH_STEPS, LOCKSTEP_STALL_S, LOCKSTEP_WAIT_ANSWER,
                               LOCKSTEP_WAIT_READERS, LOCKSTEP_WAIT_ROAD, OK, WARN, Diagnostics,
                               apply_rt_params, declare_params, flush_publishers, mark_finished,
-                              qos_profile, run_node)
+                              qos_profile, run_node, unacknowledged)
 from seat_common.paramspec import RT_PARAMS, ParamSpec
 from seat_common.polling import PolledSubscription, SubscriptionWaiter
 from seat_sim.device import WINDOW_SAMPLES, SeatDevice, sample_of_stamp
@@ -546,6 +546,8 @@ class SimNode(ManagedNode):
             what, since = self.waiting or ("", 0.0)
             waited_s = time.monotonic() - since if what else 0.0
             stalled = what if waited_s >= LOCKSTEP_STALL_S else ""
+            if stalled == LOCKSTEP_WAIT_READERS:
+                stalled += " of " + (", ".join(unacknowledged(self._sample_pubs())) or "-")
             values.update(lockstep=True, lockstep_waiting_for=stalled,
                           lockstep_waiting_s=round(waited_s, 1) if stalled else 0.0)
         if self.cmd_conflict:
