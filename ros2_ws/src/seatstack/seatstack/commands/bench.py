@@ -127,7 +127,8 @@ def _run_lockstep(args) -> int:
         for h in hogs:
             h.kill()
             h.wait()
-    result = {"mode": {"lockstep": True, "rt": args.rt, "load": args.load,
+    # the real-time profile is off in lockstep (launch.graph.build_params)
+    result = {"mode": {"lockstep": True, "rt": False, "load": args.load,
                        "duration_s": args.duration},
               "drives": {n: _lockstep_summary(r) for n, r in runs.items()}}
     paths = write_lockstep_results(result, args.results)

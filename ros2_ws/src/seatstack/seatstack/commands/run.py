@@ -336,7 +336,7 @@ def run(args) -> int:
           f"{opt.drive_duration_s():.1f} s drive, seed {opt.seed}, plant {opt.plant}"
           f"{' (composed)' if args.compose else ''}"
           f"{', lockstep (simulated time)' if opt.lockstep else ''}")
-    print(_rt_line(opt.rt))
+    print(_rt_line(opt.rt, opt.lockstep))
     print(f"run directory: {run_dir}")
     launch_graph(opt, run_dir, compose=args.compose, network=args.network,
                  domain_id=args.domain_id, progress=not args.quiet)
@@ -350,10 +350,13 @@ def run(args) -> int:
     return 0
 
 
-def _rt_line(rt: bool) -> str:
+def _rt_line(rt: bool, lockstep: bool = False) -> str:
     """One line on the real-time profile: on (and why it is permitted), or why not."""
     if not rt:
         return "real-time profile: off (--no-rt): normal scheduling"
+    if lockstep:
+        return ("real-time profile: off in lockstep (its result does not depend on the "
+                "scheduling): normal scheduling")
     from seat_common.node import rt_permission
     ok, why = rt_permission(80)
     if ok:

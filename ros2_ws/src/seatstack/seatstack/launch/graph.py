@@ -266,7 +266,11 @@ def build_params(opt: RunOptions) -> dict[str, dict]:
         merged["foxglove_bridge"]["port"] = int(opt.live_port)
     for node, params in opt.extra.items():
         merged[node].update(params)
-    if opt.rt:                                   # a params file's own values win
+    # not in lockstep: its result does not depend on the scheduling, and its loop threads
+    # never sleep; at SCHED_FIFO they held a core while the readers' FIFO middleware threads,
+    # spinning on locks held by normal threads, stalled the drive for seconds at a time (a
+    # 20 s drive stepped for 133 s with the profile, 23 s without, same machine and load)
+    if opt.rt and not opt.lockstep:              # a params file's own values win
         for node, params in rt_profile(opt.plant).items():
             for key, value in params.items():
                 merged[node].setdefault(key, value)
