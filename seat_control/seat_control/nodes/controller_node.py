@@ -191,6 +191,7 @@ class ControllerNode(ManagedNode):
         self._status_lock = threading.Lock()
         self.create_timer(1.0, self._publish_diagnostics)
         self._running = True
+        self._loop_ready = threading.Event()   # set by the loop thread, ready to answer
         self._thread = threading.Thread(target=self._loop, name="controller_loop", daemon=True)
         self.get_logger().info(f"controller {_describe(self.law, self.K)}")
 
@@ -221,7 +222,17 @@ class ControllerNode(ManagedNode):
         # a ValueError (StartupError is one) refuses the transition, with its reason logged
         self._install(cfg, self._design(cfg))
         self._set_guard(cfg["stroke_limit_m"], cfg["stroke_taper"])
+        self._start_loop()
         self.get_logger().info(f"configured {_describe(self.law, self.K)}")
+
+    def _start_loop(self) -> None:
+        """Start the loop thread now, not at activation: its real-time settings, the gc
+        freeze and the first pass of its wait set cost tens of ms, which the first states of
+        a drive must not wait for. It answers nothing until the node is active."""
+        if not self._thread.is_alive():
+            self._thread.start()
+        if not self._loop_ready.wait(10.0):
+            self.get_logger().warning("the loop thread took over 10 s to start")
 
     def _stateful(self) -> bool:
         return _has_memory(self.running[0])
@@ -264,9 +275,11 @@ class ControllerNode(ManagedNode):
         if self.cfg["freeze_gc"]:
             freeze_gc()
         waiter = SubscriptionWaiter(self, [self.state_sub])
+        waiter.wait(0.0)                 # the wait set's first pass, before any state
         take = self.state_sub.take
         timeout_s = self.cfg["state_timeout_s"]
         c = self.counters
+        self._loop_ready.set()
         while self._running and self.context.ok():
             c["wakeups"] += 1
             if not waiter.wait(timeout_s):

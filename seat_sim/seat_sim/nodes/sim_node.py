@@ -65,6 +65,10 @@ SIM_PARAMS = PLANT_PARAMS + (
               "wait this long for the road (and controller) before starting", "s", lo=0.0),
     ParamSpec("require_controller", True,
               "start stepping only once a command publisher and a state subscriber exist"),
+    ParamSpec("first_answer_wait_s", 10.0,
+              "real time: publish state 0 and start the clock only once its answer has come "
+              "(a clean start), waiting at most this long (0 = do not wait)", "s", lo=0.0,
+              hi=120.0),
     ParamSpec("timing_file", "",
               "write per-step wake times and command latencies to this .npz at the end "
               "(for `seatstack bench`; needs duration_s > 0)"),
@@ -333,11 +337,12 @@ class SimNode(ManagedNode):
         c = self.counters
         grace_s = self.cfg["command_grace_s"]
         self._stamp0_ns = self.get_clock().now().nanoseconds
+        self._publish(0, self.road[0])
+        self._await_first_answer(waiter)   # the clock starts with the controller answering
         t0 = time.monotonic_ns()
         k = 0
         if self.rec_wake_ns.shape[0]:
             self.rec_wake_ns[0] = t0
-        self._publish(0, self.road[0])
         while self._running:
             now, n_steps = wait_for_deadline(t0 + (k + 1) * dt_ns, dt_ns)
             if k + 1 < self.rec_wake_ns.shape[0]:
@@ -356,6 +361,23 @@ class SimNode(ManagedNode):
             if self.max_steps and k >= self.max_steps:
                 self._log_complete(k)
                 break
+
+    def _await_first_answer(self, waiter: SubscriptionWaiter) -> None:
+        """Wait (at most ``first_answer_wait_s`` of wall time) until the answer to state 0 has
+        arrived, so that step 0 applies a fresh command rather than the start-up's u = 0."""
+        wait_s = self.cfg["first_answer_wait_s"]
+        if wait_s <= 0.0 or not self.cfg["require_controller"]:
+            return
+        t0 = time.monotonic()
+        while self.rules.j < 0 and self._running and time.monotonic() - t0 < wait_s:
+            waiter.wait(0.01)
+            self._take_commands()
+        took_ms = (time.monotonic() - t0) * 1e3
+        if self.rules.j < 0:
+            self.get_logger().warning(f"no answer to state 0 within {wait_s:g} s: the drive "
+                                      "starts passive")
+        else:
+            self.get_logger().info(f"state 0 answered after {took_ms:.1f} ms: clock started")
 
     def _run_lockstep(self, waiter: SubscriptionWaiter) -> None:
         """Simulated time (``lockstep``): the plant owns /clock and steps k -> k+1 as soon as
