@@ -216,7 +216,7 @@ LOCKSTEP_FILES = ("tests/test_analyze.py", "tests/test_bag_play_ros.py",
                   "tests/test_estimator_ros.py", "tests/test_swap_ros.py",
                   "tests/test_controller_node_ros.py", "tests/test_layers.py",
                   "tests/test_colcon.py", "tests/test_tiers.py", "tests/test_bad_inputs.py",
-                  "tests/test_level_ros.py", "tests/test_lockstep_long_ros.py")
+                  "tests/test_level_ros.py", "tests/test_clean_start_ros.py", "tests/test_lockstep_long_ros.py")
 BESIDE_NICE = 10
 
 

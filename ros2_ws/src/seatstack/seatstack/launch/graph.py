@@ -195,6 +195,10 @@ def load_params_file(path: str | os.PathLike) -> dict[str, dict[str, object]]:
     return out
 
 
+#: Shortest drive [s]: the comfort summary needs one running-RMS window (tau = 1 s).
+MIN_DRIVE_S = 1.0
+
+
 def build_params(opt: RunOptions) -> dict[str, dict]:
     """Full params YAML content for every node, validated against the node specs."""
     _positive("--speed", opt.speed_kmh, "km/h")
@@ -202,6 +206,10 @@ def build_params(opt: RunOptions) -> dict[str, dict]:
         _positive("--duration", opt.duration_s, "s")
     if opt.distance_m is not None:
         _positive("--distance", opt.distance_m, "m")
+    if opt.drive_duration_s() < MIN_DRIVE_S:
+        what = ("--duration" if opt.duration_s is not None else "--distance")
+        raise LaunchError(f"{what} gives a {opt.drive_duration_s():.3g} s drive; a drive lasts "
+                          f"at least {MIN_DRIVE_S:g} s (one running-RMS window of ISO 2631-1)")
     if not isinstance(opt.seed, int) or opt.seed < 0:
         raise LaunchError(f"--seed must be an integer >= 0, got {opt.seed!r}")
     events = parse_events(opt.road_events)   # RoadError naming the spec
