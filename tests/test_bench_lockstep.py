@@ -40,21 +40,21 @@ def test_the_work_per_step_is_the_cpu_of_the_window_over_its_steps():
     assert f["work_ms_per_step"] == pytest.approx(0.75 / 2001 * 1e3)
 
 
-def test_the_results_are_json_with_commit_machine_date_and_a_markdown_table(tmp_path,
-                                                                            monkeypatch):
-    monkeypatch.setattr(bench, "_source_tree", lambda: None)   # no git in this tier
+def test_the_results_are_json_with_commit_machine_date_and_a_markdown_table(tmp_path):
     drive = lockstep_figures(_record(), {"window_t_s": (100.25, 101.25),
                                          "percent": {"seat_sim": 50.0}}, launched_s=90.0)
     result = {"mode": {"lockstep": True, "rt": False, "load": 0, "duration_s": 3.0},
               "drives": {"lqr": drive, "mpc": {**drive, "real_time_factor": 0.5}}}
-    js, md = bench.write_lockstep_results(result, str(tmp_path / "results"))
+    js, md = bench.write_lockstep_results(result, str(tmp_path / "results"),
+                                          commit_id="abc123")
     doc = json.loads(js.read_text())
-    assert {"commit", "dirty", "machine", "date", "mode", "drives"} <= set(doc)
-    assert set(doc["machine"]) == {"hostname", "nproc"} and doc["machine"]["nproc"] >= 1
-    assert doc["drives"]["lqr"]["real_time_factor"] == pytest.approx(2.0)
+    assert doc["commit"] == "abc123" and doc["benchmark"] == "bench_lockstep"
+    assert {"hostname", "cpus"} <= set(doc["machine"]) and doc["machine"]["cpus"] >= 1
+    assert doc["date"].endswith("Z")
+    assert doc["figures"]["drives"]["lqr"]["real_time_factor"] == pytest.approx(2.0)
     text = md.read_text()
+    assert text.startswith("# Lockstep drives of 3 s (simulated), normal scheduling\n")
     assert "| figure | lqr | mpc |" in text
-    assert "| real-time factor [-] | 2.00 | 0.50 |" in text
-    assert f"| seat_sim [ms CPU per step] | {0.5 / 2001 * 1e3:.3f} |" in text
+    assert "| real-time factor [-] | 2 | 0.5 |" in text
+    assert f"| seat_sim [ms CPU per step] | {0.5 / 2001 * 1e3:.4g} |" in text
     assert js.name == "bench_lockstep.json" and md.name == "bench_lockstep.md"
-    assert js.parent.name == "results"

@@ -49,8 +49,7 @@ def add_parser(p) -> None:
                         "baseline: its real-time factor and CPU per step, also written to "
                         "--results (docs/performance.md)")
     p.add_argument("--results", default=None, metavar="DIR",
-                   help="--lockstep: where its JSON and Markdown go [benchmarks/results of "
-                        "the source tree, else of the working directory]")
+                   help="--lockstep: where its JSON and Markdown go [benchmarks/results]")
     p.add_argument("--quiet", action="store_true", help="no status display")
     p.add_argument("--domain-id", type=int, default=None)
 
@@ -135,8 +134,9 @@ def _run_lockstep(args) -> int:
     if args.json:
         print(json.dumps(result, indent=1))
         return 0
-    for line in lockstep_table(result):
-        print(line)
+    from seat_common.results import markdown_table
+    print(lockstep_title(result))
+    print(markdown_table(lockstep_rows(result)))
     print("results: " + ", ".join(str(p) for p in paths))
     return 0
 
@@ -153,86 +153,45 @@ def _lockstep_summary(r: dict) -> dict:
     return ls
 
 
-def lockstep_table(result: dict) -> list[str]:
-    """``--lockstep``'s figures, one column per drive, as Markdown table lines."""
+def lockstep_title(result: dict) -> str:
+    """The heading of ``--lockstep``'s table: the drives and how they ran."""
     m = result["mode"]
-    drives = result["drives"]
-    names = list(drives)
-    head = (f"lockstep drives of {m['duration_s']:g} s (simulated)"
-            f"{', real-time settings' if m['rt'] else ', normal scheduling'}"
+    return (f"Lockstep drives of {m['duration_s']:g} s (simulated), normal scheduling"
             f"{', ' + str(m['load']) + ' CPU hogs' if m['load'] else ''}")
 
-    def fmt(v, spec):
-        return "n/a" if v is None else f"{v:{spec}}"
-    rows = [("steps", "steps", "d"), ("wall time of the stepping [s]", "wall_s", ".2f"),
-            ("real-time factor [-]", "real_time_factor", ".2f"),
-            ("work per step [ms CPU]", "work_ms_per_step", ".3f"),
-            ("start-up [s]", "startup_s", ".1f"),
-            ("missed steps", "missed_steps", "d")]
-    lines = [head, "", "| figure | " + " | ".join(names) + " |",
-             "|---|" + "---:|" * len(names)]
-    for label, key, spec in rows:
-        lines.append(f"| {label} | " + " | ".join(fmt(drives[n].get(key), spec)
-                                                  for n in names) + " |")
-    procs = []
-    for n in names:
-        procs += [p for p in drives[n]["work_ms_per_step_by_process"] if p not in procs]
-    for p in procs:
-        lines.append(f"| {p} [ms CPU per step] | " + " | ".join(
-            fmt(drives[n]["work_ms_per_step_by_process"].get(p), ".3f") for n in names)
-            + " |")
-    return lines
+
+def lockstep_rows(result: dict) -> list[dict]:
+    """``--lockstep``'s figures as table rows: one per figure, a column per drive."""
+    drives = result["drives"]
+    rows = [("steps", "steps"), ("wall time of the stepping [s]", "wall_s"),
+            ("real-time factor [-]", "real_time_factor"),
+            ("work per step [ms CPU]", "work_ms_per_step"), ("start-up [s]", "startup_s"),
+            ("missed steps", "missed_steps")]
+    def cell(v):
+        return "-" if v is None else v
+    out = [{"figure": label, **{n: cell(d.get(key)) for n, d in drives.items()}}
+           for label, key in rows]
+    procs: list[str] = []
+    for d in drives.values():
+        procs += [p for p in d["work_ms_per_step_by_process"] if p not in procs]
+    out += [{"figure": f"{p} [ms CPU per step]",
+             **{n: cell(d["work_ms_per_step_by_process"].get(p)) for n, d in drives.items()}}
+            for p in procs]
+    return out
 
 
-def _source_tree() -> Path | None:
-    """The git work tree holding this package, if it is one."""
-    import subprocess
-    here = Path(__file__).resolve().parent
-    try:
-        top = subprocess.run(["git", "-C", str(here), "rev-parse", "--show-toplevel"],
-                             capture_output=True, text=True, timeout=10)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return Path(top.stdout.strip()) if top.returncode == 0 and top.stdout.strip() else None
-
-
-def _commit(tree: Path | None) -> dict:
-    """The commit of ``tree`` and whether tracked files differ from it."""
-    import subprocess
-    if tree is None:
-        return {"commit": None, "dirty": None}
-
-    def git(*a):
-        return subprocess.run(["git", "-C", str(tree), *a], capture_output=True, text=True,
-                              timeout=10).stdout.strip()
-    return {"commit": git("rev-parse", "HEAD") or None,
-            "dirty": bool(git("status", "--porcelain", "--untracked-files=no"))}
-
-
-def write_lockstep_results(result: dict, where: str | None = None) -> list[Path]:
-    """Write ``result`` (with the commit, the machine and the date added) as
-    ``bench_lockstep.json`` and ``.md`` into ``where`` (default: benchmarks/results of the
-    source tree, else of the working directory), over the last run's (git keeps the
-    history); returns the two paths."""
-    import datetime
-    import os
-    import socket
-    tree = _source_tree()
-    out = Path(where) if where else (tree or Path.cwd()) / "benchmarks" / "results"
-    out.mkdir(parents=True, exist_ok=True)
-    now = datetime.datetime.now(datetime.timezone.utc)
-    doc = {**_commit(tree), "machine": {"hostname": socket.gethostname(),
-                                        "nproc": os.cpu_count()},
-           "date": now.isoformat(timespec="seconds"), **result}
-    js, md = out / "bench_lockstep.json", out / "bench_lockstep.md"
-    js.write_text(json.dumps(doc, indent=1) + "\n")
-    commit = (doc["commit"] or "unknown")[:10] + (" (with local changes)" if doc["dirty"]
-                                                  else "")
-    md.write_text("\n".join(
-        [f"# seatstack bench --lockstep, {doc['date']}", "",
-         f"commit {commit}; {doc['machine']['hostname']}, {doc['machine']['nproc']} CPUs", ""]
-        + lockstep_table(result)) + "\n")
-    return [js, md]
+def write_lockstep_results(result: dict, where: str | None = None,
+                           commit_id: str | None = None) -> tuple[Path, Path]:
+    """``result`` as ``bench_lockstep.json`` and ``.md`` (seat_common.results: the commit,
+    the machine and the date with it) in ``where`` (default: benchmarks/results), over the
+    last run's (git keeps the history); returns the two paths."""
+    from seat_common.results import write_results
+    return write_results(
+        "bench_lockstep", result, lockstep_rows(result), title=lockstep_title(result),
+        out_dir=where, commit_id=commit_id,
+        notes="Real-time factor: simulated seconds per wall second from the first step to "
+              "the last (start-up excluded). Work per step: CPU of every process of the "
+              "graph over the stepping window, per step.")
 
 
 def _print_controller(ours: dict, other: dict, name: str) -> None:
