@@ -4,8 +4,8 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
-PKGS   := seat_common seat_sim road_profile seat_control seat_hardware ros2_ws/src/seatstack .
-SETUPS := seat_common/setup.py seat_hardware/setup.py road_profile/setup.py seat_sim/setup.py seat_control/setup.py ros2_ws/src/seatstack/setup.py pyproject.toml
+PKGS   := seat_common seat_sim road_profile seat_control seat_hardware seat_study seat_analysis seat_telemetry ros2_ws/src/seatstack .
+SETUPS := $(foreach p,$(PKGS),$(if $(filter .,$(p)),pyproject.toml,$(p)/setup.py))
 
 .PHONY: run test check study bench venv clean
 

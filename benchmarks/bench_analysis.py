@@ -4,7 +4,7 @@ Writes a rosbag2 MCAP bag with the project's BagWriter from real
 ``rclpy.serialization.serialize_message`` sensor_msgs/Imu messages (1 kHz stamps, a random
 seat acceleration), then measures, in the same run:
 
-* fast: ``seatstack.analysis.fastbag.read_topics`` (MCAP indexes + numpy over the CDR bytes)
+* fast: ``seat_analysis.fastbag.read_topics`` (MCAP indexes + numpy over the CDR bytes)
   + ``seat_control.comfort.evaluate``;
 * baseline: ``BagReader.messages`` + ``rclpy.serialization.deserialize_message`` per message
   + the same ``evaluate`` (on the first ``--baseline-samples`` messages, the rate extrapolates);
@@ -18,6 +18,7 @@ Prints samples/s for each (best of ``--repeat``). Goal: >= 1e6 accelerometer sam
 from __future__ import annotations
 
 import argparse
+import sys
 import shutil
 import tempfile
 import time
@@ -73,7 +74,7 @@ def _write_bag(bag_dir: Path, n: int, graph: bool, compression: str | None) -> N
 def _fast_imu(bag: Path) -> tuple[int, float]:
     from seat_control.comfort import evaluate
 
-    from seatstack.analysis.fastbag import read_topics
+    from seat_analysis.fastbag import read_topics
     d = read_topics(bag, {"/seat/imu": "sensor_msgs/msg/Imu"})["/seat/imu"]
     m = evaluate(d.columns["az"] - 9.80665, 1000.0)
     return d.count, m.aw_rms
@@ -95,9 +96,14 @@ def _rclpy_imu(bag: Path, limit: int) -> tuple[int, float]:
 
 
 def _graph(bag: Path, fast: bool, limit: int | None = None) -> tuple[int, float]:
-    from seatstack.analysis.extract import load_run
-    from seatstack.analysis.metrics import comfort_result
-    d = load_run(bag, fast=fast)
+    from seat_analysis.extract import load_run
+    from seat_analysis.metrics import comfort_result
+    if fast:
+        d = load_run(bag)
+    else:               # the tests' reference decoder: rclpy per message
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+        from rclpy_reference import load_run_rclpy
+        d = load_run_rclpy(bag)
     return d.accel.size, comfort_result(d).metrics.aw_rms
 
 

@@ -98,7 +98,7 @@ def bench_recorder(levels: list[int], seconds: float, reliability: str, work: Pa
     for level in levels:
         bag_dir = work / f"rec_{reliability}_{level}"
         rec = subprocess.Popen(
-            [sys.executable, "-m", "seatstack.nodes.recorder_node", "--ros-args",
+            [sys.executable, "-m", "seat_telemetry.nodes.recorder_node", "--ros-args",
              "-p", f"bag_dir:={bag_dir}", "-p",
              'topics:=["/bench/imu", "/bench/vec", "/bench/joint"]'],
             env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,

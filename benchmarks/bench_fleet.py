@@ -37,7 +37,7 @@ def build_fleet(root: Path, runs: int, seconds: float) -> Path:
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
     from test_fleet import DAY1, H, run_dir            # the tests' real-message writer
 
-    from seatstack.engine import Scenario, run_scenario
+    from seat_study.engine import Scenario, run_scenario
     roads = ("A", "B", "C", "D")
     for i in range(runs):
         road = roads[i % len(roads)]
@@ -64,8 +64,8 @@ def main() -> int:
 
     from distributed import Client, LocalCluster
 
-    from seatstack.analysis.fleet import analyze_fleet, comparable
-    from seatstack.parallel import Backend
+    from seat_analysis.fleet import analyze_fleet, comparable
+    from seat_study.parallel import Backend
 
     tmp = None
     if a.fleet is None:

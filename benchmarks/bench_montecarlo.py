@@ -1,7 +1,7 @@
 """Benchmark: Monte Carlo scenarios per second, serial against a local Dask cluster.
 
 One run measures both on the same draw (``seatstack study --monte-carlo``'s engine:
-:func:`seatstack.study.montecarlo_run.run_monte_carlo`): N scenarios, each driven under the
+:func:`seat_study.montecarlo_run.run_monte_carlo`): N scenarios, each driven under the
 default controllers (passive, skyhook, pid, lqr), 250 m as the study. Both sides are warmed
 first (imports, numba caches: one scenario in this process, one per worker), so the figures
 are the steady rate; the cluster's start-up is printed apart, and the end-to-end time of a
@@ -19,10 +19,10 @@ import pickle
 import sys
 import time
 
-from seatstack.parallel import Backend
-from seatstack.study.montecarlo import draw_scenarios
-from seatstack.study.montecarlo_job import DEFAULT_MC_CONTROLLERS, McJob, run_job
-from seatstack.study.montecarlo_run import run_monte_carlo
+from seat_study.parallel import Backend
+from seat_study.montecarlo import draw_scenarios
+from seat_study.montecarlo_job import DEFAULT_MC_CONTROLLERS, McJob, run_job
+from seat_study.montecarlo_run import run_monte_carlo
 
 
 def _warm(_=None) -> int:

@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from seat_control.closed_loop import simulate, simulate_reference_python
-from seatstack.engine import PAPER_SCENARIOS, Scenario, controller_for, road_samples
+from seat_study.engine import PAPER_SCENARIOS, Scenario, controller_for, road_samples
 from seat_sim import TABLE1, discretize
 
 

@@ -14,7 +14,7 @@ Regenerate everything (about 5 minutes on the 2-core dev box)::
 Sections (``--only a,b``): table2 gain bands aw crossings control tyre psd peaks rms wear
 mass road sensitivity guard. The sections aw, control, rms, wear and mass (and part of tyre) read
 ``<studies>/<controller>/results.json``; the others run the offline engine
-(:func:`seatstack.engine.run_scenario`) themselves with the same seeds and 250 m roads.
+(:func:`seat_study.engine.run_scenario`) themselves with the same seeds and 250 m roads.
 Nothing here is a stored result: every number is computed when the script runs.
 """
 from __future__ import annotations
@@ -34,7 +34,7 @@ from seat_control.closed_loop import simulate
 from seat_control.comfort.bands import BANDS, classify
 from seat_control.comfort.metrics import evaluate, weighted_acceleration
 from seat_control.lqr import PAPER_K, PAPER_WEIGHTS, BrysonWeights, design_lqr
-from seatstack.engine import (PAPER_SCENARIOS, Scenario, controller_for, road_samples,
+from seat_study.engine import (PAPER_SCENARIOS, Scenario, controller_for, road_samples,
                               run_scenario)
 from seat_sim.discrete import discretize
 from seat_sim.model import FA, Z1, Z1D, Z2, Z2D, continuous_model, damped_natural_frequencies_hz

@@ -10,7 +10,8 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
     ],
-    install_requires=["setuptools"],
+    # what a plain `pip install` needs (no ROS); colcon builds from package.xml
+    install_requires=["setuptools", "numpy"],
     zip_safe=True,
     description="ISO 8608 road profiles and the road publisher node",
     license="Apache-2.0",

@@ -11,7 +11,8 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
     ],
-    install_requires=["setuptools"],
+    # what a plain `pip install` needs (no ROS); colcon builds from package.xml
+    install_requires=["setuptools", "numpy", "pyyaml", "mcap", "mcap-ros2-support", "zstandard", "lz4"],
     zip_safe=True,
     description="Contract, node plumbing and MCAP layer of the seat stack",
     license="Apache-2.0",

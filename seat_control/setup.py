@@ -10,7 +10,8 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
     ],
-    install_requires=["setuptools"],
+    # what a plain `pip install` needs (no ROS); colcon builds from package.xml
+    install_requires=["setuptools", "numpy", "scipy", "control", "numba", "daqp"],
     zip_safe=True,
     description="Seat controllers (LQR, sky-hook, passive), ISO 2631-1 metrics and their nodes",
     license="Apache-2.0",

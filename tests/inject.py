@@ -646,7 +646,7 @@ class Graph:
     """
 
     MODULES = {
-        "recorder": "seatstack.nodes.recorder_node",
+        "recorder": "seat_telemetry.nodes.recorder_node",
         "monitor": "seat_control.nodes.comfort_monitor_node",
         "controller": "seat_control.nodes.controller_node",
         "road": "road_profile.nodes.road_node",

@@ -28,9 +28,9 @@ from std_msgs.msg import Float64
 from seat_control.comfort import StreamingComfort, evaluate, wk_magnitude_analog
 from seat_sim.params import GRAVITY_M_S2
 from seat_common.cdr import MAX_LAYOUTS
-from seatstack.analysis.extract import load_run
-from seatstack.analysis.fastbag import read_topics
-from seatstack.analysis.metrics import comfort_result
+from seat_analysis.extract import load_run
+from seat_analysis.fastbag import read_topics
+from seat_analysis.metrics import comfort_result
 from seat_common.bag import BagReader, BagWriter
 from seatstack.cli import main as cli_main
 
@@ -116,7 +116,7 @@ def write_drive(bag_dir: Path, accel: np.ndarray, x: np.ndarray | None = None,
 def fake_run_dir(root: Path, *, speed_kmh: float, controller: str, road: str = "B",
                  seconds: float = 3.0) -> Path:
     """A run directory like ``seatstack run`` writes, from the offline engine (real physics)."""
-    from seatstack.engine import Scenario, run_scenario
+    from seat_study.engine import Scenario, run_scenario
     r = run_scenario(Scenario(road_class=road, speed_kmh=speed_kmh, duration_s=seconds,
                               distance_m=None, controller=controller))
     root.mkdir(parents=True)
@@ -287,7 +287,8 @@ def test_fast_decoder_many_layouts_falls_back_per_message(tmp_path):
 
 @pytest.mark.ros
 def test_load_run_fast_equals_rclpy_on_a_recorded_run(recorded_run):
-    fast, ref = load_run(recorded_run), load_run(recorded_run, fast=False)
+    from rclpy_reference import load_run_rclpy
+    fast, ref = load_run(recorded_run), load_run_rclpy(recorded_run)
     assert fast.accel.size > 1000
     for name in ("accel", "imu_stamp_ns", "imu_log_ns", "state_stamp_ns", "state_log_ns",
                  "state_publish_ns", "x", "tyre_dyn", "tyre_force_n", "cmd_stamp_ns",
@@ -304,7 +305,7 @@ def test_long_drive_summary_reports_the_live_figures_of_the_full_one(recorded_ru
     """seatstack run's bounded-memory summary of a long drive (summary._summarize_long)
     gives the same live a_w, MTVV, VDV, plant counters and sample count as the full summary
     of the same real run; it only leaves out the whole-bag checks."""
-    import seatstack.summary as summary
+    import seat_analysis.summary as summary
     from seat_control.comfort import classify
     from seatstack.launch.graph import RunOptions
     opt = RunOptions(duration_s=3.0, lockstep=True, rt=False)
@@ -410,7 +411,7 @@ def test_gaps_are_counted_and_reported(tmp_path):
     res = comfort_result(load_run(bag))
     assert res.metrics.n_samples == 3000 - len(skip) and res.fs_hz == 1000.0
     assert res.aw_rms_gapfilled is not None and any("missing" in n for n in res.notes)
-    from seatstack.analysis.timing import loop_timing
+    from seat_analysis.timing import loop_timing
     g = loop_timing(load_run(bag)).summary["gaps"]
     assert (g["missing"], g["gap_count"], g["longest_gap_samples"]) == (21, 2, 20)
     assert g["gaps"] == [[500, 519], [1500, 1500]]

@@ -31,11 +31,11 @@ def _node(module: str, *ros_args: str) -> list[str]:
 
 SIM, CTL, MON = ("seat_sim.nodes.sim_node", "seat_control.nodes.controller_node",
                  "seat_control.nodes.comfort_monitor_node")
-ROAD, REC = "road_profile.nodes.road_node", "seatstack.nodes.recorder_node"
+ROAD, REC = "road_profile.nodes.road_node", "seat_telemetry.nodes.recorder_node"
 CLASSES = "A, B, C, D, ISO-A, ISO-B, ISO-C, ISO-D, ISO-E, ISO-F, ISO-G, ISO-H"
 NODES = ("recorder, comfort_monitor, lqr_controller, road_profile, seat_sim, seat_driver, "
          "foxglove_bridge")
-BRIDGE = "seatstack.nodes.bridge_node"
+BRIDGE = "seat_telemetry.nodes.bridge_node"
 
 #: (id, argv, exit code, the exact stderr line). {d} is the case's own directory (holding
 #: the input files written by _inputs); {run} a run directory that must never appear.

@@ -521,7 +521,7 @@ def test_every_reader_reads_every_preset(tmp_path, preset):
     """The project's readers (BagReader, bag_info, the fast analysis reader) and the
     independent ones (rosbags, mcap's own reader) read each preset's bag message for
     message; the chunks carry the preset's compression."""
-    from seatstack.analysis.fastbag import read_topics
+    from seat_analysis.fastbag import read_topics
     n = 3000
     bag = write_bag(tmp_path / preset, n=n, storage_preset=preset)
     bag.close()

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from seat_common.interfaces import APPLIED_FRESH
-from seatstack.analysis.extract import load_run
+from seat_analysis.extract import load_run
 
 pytestmark = pytest.mark.ros
 

@@ -92,17 +92,17 @@ def test_help_follows_a_change_of_the_table(capsys, monkeypatch):
 
 
 def test_validators_accept_exactly_the_listed_names():
-    from seatstack.errors import SeatstackError
+    from seat_study.errors import StudyError
     from seatstack.launch.graph import RunOptions, build_params
-    from seatstack.study.compare import parse_controllers
-    from seatstack.study.montecarlo_job import parse_mc_controllers
+    from seat_study.compare import parse_controllers
+    from seat_study.montecarlo_job import parse_mc_controllers
     everything = ",".join(CONTROLLERS)
     assert parse_controllers(everything) == CONTROLLERS
     assert parse_mc_controllers(everything) == CONTROLLERS
     for name in CONTROLLERS:       # the node graph: the controller node's parameter
         params = build_params(RunOptions(controller=name))
         assert params["lqr_controller"]["ros__parameters"]["controller"] == name
-    with pytest.raises(SeatstackError, match="unknown controller 'hinf'"):
+    with pytest.raises(StudyError, match="unknown controller 'hinf'"):
         parse_controllers("lqr,hinf")
     with pytest.raises(ValueError, match=r"--controller must be one of " + ", ".join(
             map(re.escape, CONTROLLERS)) + ", got 'hinf'"):
@@ -110,10 +110,10 @@ def test_validators_accept_exactly_the_listed_names():
 
 
 def test_study_refuses_passive_as_its_active_controller():
-    from seatstack.errors import SeatstackError
-    from seatstack.study.runner import StudyConfig, run_study
+    from seat_study.errors import StudyError
+    from seat_study.runner import StudyConfig, run_study
     active = ", ".join(_expected(("passive",)))
-    with pytest.raises(SeatstackError, match=f"--controller must be one of {active}, got "
+    with pytest.raises(StudyError, match=f"--controller must be one of {active}, got "
                        "'passive'"):
         run_study(StudyConfig(controller="passive"))
 

@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from seatstack.study.compare import (COMPARE_KEYS, CompareScenario, _hits, compare_scenarios,
+from seat_study.compare import (COMPARE_KEYS, CompareScenario, _hits, compare_scenarios,
                                      run_compare, run_one, write_compare)
 
 SEATSTACK = [sys.executable, "-m", "seatstack.cli"]

@@ -15,7 +15,7 @@ import sys
 import pytest
 import yaml
 
-from seatstack.analysis.extract import load_run
+from seat_analysis.extract import load_run
 
 pytestmark = pytest.mark.ros
 

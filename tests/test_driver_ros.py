@@ -35,7 +35,7 @@ import yaml
 
 from seat_common.interfaces import APPLIED_PASSIVE
 from seat_sim.params import GRAVITY_M_S2, TABLE1
-from seatstack.analysis.extract import load_run
+from seat_analysis.extract import load_run
 
 pytestmark = pytest.mark.ros
 
@@ -89,7 +89,7 @@ def _params(tmp: Path, driver: dict, controller: dict, topics: list[str]) -> Pat
 def _start_graph(procs, tmp: Path, pf: Path):
     common = ["--ros-args", "--params-file", str(pf)]
     out = {}
-    for name, mod in (("recorder", "seatstack.nodes.recorder_node"),
+    for name, mod in (("recorder", "seat_telemetry.nodes.recorder_node"),
                       ("controller", "seat_control.nodes.controller_node"),
                       ("driver", "seat_hardware.nodes.driver_node")):
         out[name] = procs.python("-m", mod, *common, stdout=_log(tmp, name),

@@ -599,7 +599,7 @@ def test_lqg_gain_needs_no_absolute_position():
 # ----------------------------------------------------------------------------- study API
 
 def test_estimation_comparison_rows_and_outputs(tmp_path):
-    from seatstack.study.estimation import (ESTIMATION_KEYS, VARIANTS, aggregate_estimation,
+    from seat_study.estimation import (ESTIMATION_KEYS, VARIANTS, aggregate_estimation,
                                             run_estimation_comparison,
                                             write_estimation_outputs)
 
@@ -626,10 +626,10 @@ def test_estimation_comparison_rows_and_outputs(tmp_path):
     (dict(scenarios=[("B", -40.0)]), "speed must be > 0"),
 ])
 def test_estimation_comparison_bad_inputs(kwargs, match):
-    from seatstack.errors import SeatstackError
-    from seatstack.study.estimation import run_estimation_comparison
+    from seat_study.errors import StudyError
+    from seat_study.estimation import run_estimation_comparison
 
-    with pytest.raises(SeatstackError, match=match):
+    with pytest.raises(StudyError, match=match):
         run_estimation_comparison(**kwargs)
 
 

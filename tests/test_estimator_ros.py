@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from seat_control.comfort import evaluate
-from seatstack.analysis.extract import load_run
-from seatstack.summary import uniform_accel
+from seat_analysis.extract import load_run
+from seat_analysis.summary import uniform_accel
 
 pytestmark = pytest.mark.ros
 
@@ -27,7 +27,7 @@ SCENARIO = dict(road="C", speed_kmh=80.0, seed=5, duration_s=5.0)
 
 def _offline(controller: str) -> float:
     """a_w RMS of the offline engine (full state) on the graph's road."""
-    from seatstack.engine import Scenario, run_scenario
+    from seat_study.engine import Scenario, run_scenario
     sc = Scenario(SCENARIO["road"], SCENARIO["speed_kmh"], distance_m=None,
                   duration_s=SCENARIO["duration_s"], seed=SCENARIO["seed"], controller=controller)
     return run_scenario(sc).metrics.aw_rms
@@ -35,8 +35,8 @@ def _offline(controller: str) -> float:
 
 def _offline_kalman_drive():
     """The same filter and gain in the offline loop, on the graph's road."""
-    from seatstack.engine import Scenario
-    from seatstack.study.estimation import estimated_drive
+    from seat_study.engine import Scenario
+    from seat_study.estimation import estimated_drive
     sc = Scenario(SCENARIO["road"], SCENARIO["speed_kmh"], distance_m=None,
                   duration_s=SCENARIO["duration_s"], seed=SCENARIO["seed"])
     return estimated_drive(sc)

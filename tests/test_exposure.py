@@ -150,7 +150,7 @@ def test_k_multiplies_a8_and_vdv():
 @pytest.fixture(scope="module")
 def weighted_drive():
     """Wk-weighted seat acceleration of a real drive (offline engine, passive seat, 1 kHz)."""
-    from seatstack.engine import Scenario, run_scenario
+    from seat_study.engine import Scenario, run_scenario
     r = run_scenario(Scenario(road_class="C", speed_kmh=60, distance_m=300,
                               controller="passive"))
     fs = 1.0 / r.trajectory.dt_s

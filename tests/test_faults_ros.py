@@ -1041,7 +1041,7 @@ def test_sigint_to_the_launcher_stops_every_process_and_closes_the_bags(launcher
 def test_stroke_guard_caps_an_aggressive_gain_near_the_end_stops(launcher_run):
     """What reached the actuator (the plant's record) near the end stops: never beyond the
     taper cap of the state it answered, and the guard really limited the sky-hook there."""
-    from seatstack.analysis.extract import load_run
+    from seat_analysis.extract import load_run
     run = load_run(launcher_run["run_dir"])
     # the listener saw the seat beyond 0.041 m on >= 100 states before the SIGINT; in
     # lockstep the plant applied an answer to every one of them before stepping on

@@ -23,7 +23,7 @@ from seat_control.lqr import PAPER_K, PAPER_WEIGHTS, BrysonWeights, design_lqr
 from seat_sim.model import FA, continuous_model
 from seat_sim.params import TABLE1
 from seat_sim.tyre import dynamic_tyre_force_n
-from seatstack.engine import PAPER_SCENARIOS, Scenario, run_scenario
+from seat_study.engine import PAPER_SCENARIOS, Scenario, run_scenario
 
 FS_HZ = 1000.0
 DISTANCE_M = 250.0

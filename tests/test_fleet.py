@@ -35,10 +35,10 @@ from seat_common.bag import BagWriter
 from seat_common.bag.metadata import read_metadata, write_metadata
 from seat_control.comfort import StreamingComfort, evaluate
 from seat_sim.params import GRAVITY_M_S2
-from seatstack.analysis.fleet import analyze_fleet, comparable
-from seatstack.analysis.fleet_run import FleetOptions, summarize_run
+from seat_analysis.fleet import analyze_fleet, comparable
+from seat_analysis.fleet_run import FleetOptions, summarize_run
 from seatstack.cli import main as cli_main
-from seatstack.parallel import Backend
+from seat_study.parallel import Backend
 
 MS = 1_000_000
 DAY1 = 1_798_329_600_000_000_000          # 2026-12-27T00:00:00Z [ns]
@@ -48,7 +48,7 @@ T0_S = 28_800.0
 
 # -- fleet builders (real serialized messages) ---------------------------------------------
 def _engine_accel(road: str, speed_kmh: float, seconds: float) -> np.ndarray:
-    from seatstack.engine import Scenario, run_scenario
+    from seat_study.engine import Scenario, run_scenario
     r = run_scenario(Scenario(road_class=road, speed_kmh=speed_kmh, duration_s=seconds,
                               distance_m=None, controller="lqr"))
     return np.asarray(r.trajectory.accel, dtype=float)
@@ -385,7 +385,7 @@ def test_cli_fleet_bad_input_is_one_error_line(tmp_path, fleet, capsys, args, wo
 
 def test_summarize_run_is_what_a_job_returns(fleet, serial):
     """The job's value is plain data (it crosses the network) and is the row's numbers."""
-    from seatstack.analysis.fleet_run import RunJob
+    from seat_analysis.fleet_run import RunJob
     path = fleet / "seat=1" / "2026-12-27" / "run_a"
     s = summarize_run(RunJob(str(path), FleetOptions(code_version="x")))
     assert json.loads(json.dumps(s)) == s

@@ -17,9 +17,9 @@ from conftest import wait_line
 
 from seat_control.comfort import evaluate
 from seat_sim.params import GRAVITY_M_S2, TABLE1
-from seatstack.analysis.extract import load_run
-from seatstack.engine import Scenario, run_scenario
-from seatstack.summary import uniform_accel
+from seat_analysis.extract import load_run
+from seat_study.engine import Scenario, run_scenario
+from seat_analysis.summary import uniform_accel
 
 pytestmark = pytest.mark.ros
 
@@ -169,7 +169,7 @@ def test_commands_are_in_range_and_stamped_from_states(drives, name):
 def test_physics_resimulates_exactly_from_the_plants_record(drives, name):
     """Whatever the scheduling did, the recorded states are the plant's exact response to the
     road it received and the commands it says it applied."""
-    from seatstack.analysis.resim import plant_from_run, resimulate, road_from_bag
+    from seat_analysis.resim import plant_from_run, resimulate, road_from_bag
     d, _ = drives[name]
     run = load_run(d)
     res = resimulate(run, road_from_bag(d / "graph"), plant_from_run(d))
@@ -185,7 +185,7 @@ def test_controller_law_replays_exactly_from_the_record(drives, name):
     function of its state whatever the controller saw before; in lockstep the default law
     (on the road level it tracks) answers every state in order, so its replay is exact."""
     from seat_control.closed_loop import simulate_with_ages
-    from seatstack.engine import _model, controller_for
+    from seat_study.engine import _model, controller_for
     d, _ = drives[name]
     run = load_run(d)
     sc = Scenario(road_class="B", speed_kmh=100, seed=3, controller="lqr",
@@ -215,7 +215,7 @@ def test_controller_law_replays_exactly_from_the_record(drives, name):
     if name != "lockstep":
         return
     # lockstep (the whole record): the closed loop with those ages reproduces the drive
-    from seatstack.analysis.resim import road_from_bag
+    from seat_analysis.resim import road_from_bag
     assert on.sum() == len(ages)
     zeta = road_from_bag(d / "graph")[:len(run.state_stamp_ns)]
     ages_n = np.concatenate([ages, [0]])
@@ -279,7 +279,7 @@ def test_lockstep_under_a_cpu_hog_still_equals_the_offline_engine(tmp_path):
 def test_road_topic_equals_offline_road(drives):
     from road_profile.synthesis import RoadSpec, SyntheticRoad
     from road_profile.timebase import road_time_series
-    from seatstack.analysis.resim import road_from_bag
+    from seat_analysis.resim import road_from_bag
     d, _ = drives["lqr"]
     zs = road_from_bag(d / "graph")
     ref = road_time_series(SyntheticRoad(RoadSpec("B", seed=3)), 100.0, 1e-3, len(zs))
@@ -305,7 +305,7 @@ def test_fail_passive_when_the_controller_dies(tmp_path, procs):
     params["seat_sim"]["ros__parameters"]["min_subscribers"] = 1   # no monitor in this test
     pf = write_params(params, tmp_path / "params.yaml")
     common = ["--ros-args", "--params-file", str(pf)]
-    rec = procs.python("-m", "seatstack.nodes.recorder_node", *common)
+    rec = procs.python("-m", "seat_telemetry.nodes.recorder_node", *common)
     ctl = procs.python("-m", "seat_control.nodes.controller_node", *common)
     procs.python("-m", "road_profile.nodes.road_node", *common)
     # readiness from the nodes' own log lines, not fixed sleeps: on a loaded machine the

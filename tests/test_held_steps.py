@@ -14,7 +14,7 @@ import pytest
 from seat_control.closed_loop import simulate, simulate_with_ages
 from seat_control.comfort import evaluate
 from seat_sim.model import equilibrium_state
-from seatstack.engine import Scenario, _model, controller_for, road_samples
+from seat_study.engine import Scenario, _model, controller_for, road_samples
 
 SCENARIOS = [("A", 120), ("B", 100), ("C", 60), ("D", 40)]
 

@@ -2,8 +2,10 @@
 rclpy internals still matches rclpy (fails loudly if a new rclpy changes them)."""
 from __future__ import annotations
 
+import ast
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -16,9 +18,13 @@ CORE = [
     "road_profile.iso8608", "road_profile.synthesis", "road_profile.timebase",
     "road_profile.csv_road",
     "seat_control.lqr", "seat_control.controllers", "seat_control.closed_loop",
-    "seat_control.comfort", "seat_control.comfort.shock", "seatstack.engine",
-    "seatstack.study.runner",
+    "seat_control.comfort", "seat_control.comfort.shock", "seat_control.level",
 ]
+#: The offline packages (a laptop without ROS installs them): every module of them.
+OFFLINE_PACKAGES = ("seat_study", "seat_analysis")
+_ROOT = Path(__file__).resolve().parents[1]
+CORE += [f"{pkg}.{f.stem}" if f.stem != "__init__" else pkg
+         for pkg in OFFLINE_PACKAGES for f in sorted((_ROOT / pkg / pkg).glob("*.py"))]
 
 
 #: One fresh interpreter imports every core module with rclpy blocked: a module that pulls
@@ -57,6 +63,43 @@ def core_imports():
 def test_core_module_does_not_import_rclpy(module, core_imports):
     assert core_imports["modules"][module] == "ok", f"{module} pulls in rclpy"
     assert core_imports["rclpy_loaded"] is False
+
+
+@pytest.mark.parametrize("pkg", OFFLINE_PACKAGES)
+def test_the_offline_packages_name_no_ros_module(pkg):
+    """Not even inside a function: no import of rclpy or of a ROS message package."""
+    bad = []
+    for f in sorted((_ROOT / pkg / pkg).glob("*.py")):
+        for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"))):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                     [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            bad += [f"{f.name}: {n}" for n in names
+                    if n.split(".")[0] in ("rclpy", "rosidl_runtime_py", "launch", "launch_ros")
+                    or n.split(".")[0].endswith("_msgs")]
+    assert not bad, bad
+
+
+_STUDY_WITHOUT_ROS = """
+import sys
+class Block:
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in ("rclpy", "rosidl_runtime_py") or name.endswith("_msgs"):
+            raise ImportError(name + " is blocked")
+sys.meta_path.insert(0, Block())
+from seat_study.engine import Scenario, run_scenario
+from seat_analysis.metrics import comfort_result
+r = run_scenario(Scenario(road_class="C", speed_kmh=60, distance_m=30.0))
+print(round(r.summary["aw_rms"], 6), "rclpy" in sys.modules)
+"""
+
+
+@pytest.mark.slow
+def test_a_drive_of_the_offline_engine_runs_without_ros():
+    p = subprocess.run([sys.executable, "-c", _STUDY_WITHOUT_ROS], capture_output=True,
+                       text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    aw, loaded = p.stdout.split()
+    assert float(aw) > 0.1 and loaded == "False"
 
 
 @pytest.mark.slow

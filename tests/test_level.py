@@ -16,8 +16,8 @@ from seat_control.errors import DesignError
 from seat_control.level import DEFAULT_LEVEL_CORNER_HZ, LEVEL_DAMPING, LevelReference
 from seat_control.level import level_relative, level_state
 from seat_sim.model import equilibrium_state
-from seatstack.engine import Scenario, road_samples, run_scenario
-from seatstack.study.level import MEAN_STROKE_MAX_M, MEAN_U_MAX, RISE_EVENTS, rise_response
+from seat_study.engine import Scenario, road_samples, run_scenario
+from seat_study.level import MEAN_STROKE_MAX_M, MEAN_U_MAX, RISE_EVENTS, rise_response
 
 DT = 1e-3
 INVARIANT = [c for c in CONTROLLERS if c not in ("lqr-paper", "passive")]

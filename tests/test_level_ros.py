@@ -10,9 +10,9 @@ import sys
 import numpy as np
 import pytest
 
-from seatstack.analysis.extract import load_run
-from seatstack.engine import run_scenario
-from seatstack.study.level import (MEAN_STROKE_MAX_M, MEAN_U_MAX, RISE_EVENTS, RISE_SPEED_KMH,
+from seat_analysis.extract import load_run
+from seat_study.engine import run_scenario
+from seat_study.level import (MEAN_STROKE_MAX_M, MEAN_U_MAX, RISE_EVENTS, RISE_SPEED_KMH,
                                    rise_scenario)
 
 pytestmark = pytest.mark.ros

@@ -170,7 +170,7 @@ def live(tmp_path_factory):
         log = run_dir / "logs" / "foxglove_bridge.log"
         text = log.read_text(errors="replace")[-3000:] if log.exists() else "-"
         result["errors"].append(f"bridge log:\n{text}")
-    from seatstack.analysis.extract import load_run
+    from seat_analysis.extract import load_run
     return dict(run_dir=run_dir, code=p.returncode, output="".join(lines),
                 run=load_run(run_dir), **result)
 
@@ -297,7 +297,7 @@ def test_a_port_in_use_is_a_one_line_error(procs):
         s.bind(("127.0.0.1", 0))
         s.listen()
         port = s.getsockname()[1]
-        p = procs.python("-m", "seatstack.nodes.bridge_node", "--ros-args", "-p",
+        p = procs.python("-m", "seat_telemetry.nodes.bridge_node", "--ros-args", "-p",
                          f"port:={port}")
         _out, err = p.communicate(timeout=120)
     assert p.returncode == 2

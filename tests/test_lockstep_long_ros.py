@@ -25,9 +25,9 @@ import pytest
 import yaml
 
 from seat_control.comfort import evaluate
-from seatstack.analysis.extract import load_run
-from seatstack.engine import Scenario, run_scenario
-from seatstack.summary import uniform_accel
+from seat_analysis.extract import load_run
+from seat_study.engine import Scenario, run_scenario
+from seat_analysis.summary import uniform_accel
 
 pytestmark = pytest.mark.ros
 

@@ -91,7 +91,7 @@ def test_stroke_guard_tapers_only_the_command_toward_the_end_stop():
 
 
 def test_stroke_protection_on_a_d_road_with_an_aggressive_gain():
-    from seatstack.engine import Scenario, run_scenario
+    from seat_study.engine import Scenario, run_scenario
     out = {}
     for lim in (0.05, 0.0):
         r = run_scenario(Scenario(road_class="D", speed_kmh=60, controller="skyhook",

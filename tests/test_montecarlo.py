@@ -26,14 +26,14 @@ import pytest
 from cluster_helpers import first_time, local_cluster
 
 from seatstack.cli import main
-from seatstack.errors import SeatstackError
-from seatstack.parallel import Backend
-from seatstack.study.montecarlo import (PAPER_SPEED_RANGES_KMH, ROAD_SEED_MAX, McDraw,
+from seat_study.errors import StudyError
+from seat_study.parallel import Backend
+from seat_study.montecarlo import (PAPER_SPEED_RANGES_KMH, ROAD_SEED_MAX, McDraw,
                                         McRanges, draw_scenarios, parse_range)
-from seatstack.study.montecarlo_job import McJob, run_job
-from seatstack.study.montecarlo_report import summarize, write_monte_carlo
-from seatstack.study.montecarlo_run import run_monte_carlo
-from seatstack.study.runner import StudyConfig, run_study
+from seat_study.montecarlo_job import McJob, run_job
+from seat_study.montecarlo_report import summarize, write_monte_carlo
+from seat_study.montecarlo_run import run_monte_carlo
+from seat_study.runner import StudyConfig, run_study
 
 CTRLS = ("passive", "lqr", "pid")
 DIST_M = 40.0
@@ -113,7 +113,7 @@ def test_the_draw_is_reproducible_and_a_larger_n_keeps_the_first_scenarios():
     (dict(n=3, ranges="class"), "--classes: unknown road class 'Q'"),
 ])
 def test_bad_draws_are_refused_by_name(kw, match):
-    with pytest.raises(SeatstackError, match=match):
+    with pytest.raises(StudyError, match=match):
         ranges = {"mass": lambda: McRanges(driver_mass_kg=(120.0, 50.0)),
                   "wear": lambda: McRanges(wear=(0.0, 1.0)),
                   "class": lambda: McRanges(classes=("A", "Q"))}.get(kw.pop("ranges", None))
@@ -123,7 +123,7 @@ def test_bad_draws_are_refused_by_name(kw, match):
 def test_parse_range():
     assert parse_range("--mc-mass", "60:110") == (60.0, 110.0)
     assert parse_range("--mc-mass", "80") == (80.0, 80.0)
-    with pytest.raises(SeatstackError, match="--mc-wear: expected LOW:HIGH"):
+    with pytest.raises(StudyError, match="--mc-wear: expected LOW:HIGH"):
         parse_range("--mc-wear", "0.5-1")
 
 

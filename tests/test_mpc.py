@@ -175,8 +175,8 @@ def test_a_non_finite_state_gives_zero_and_bad_settings_are_refused():
 def test_with_the_kalman_estimator_the_mpc_acts_on_the_estimate():
     """``estimator: kalman``: u[k] is the MPC's command for the filter's estimate of the 7
     plant states at k (not for the true state), as the controller node computes it."""
-    from seatstack.engine import Scenario
-    from seatstack.study.estimation import estimated_drive
+    from seat_study.engine import Scenario
+    from seat_study.estimation import estimated_drive
     tr = estimated_drive(Scenario(road_class="C", speed_kmh=60, controller="mpc",
                                   distance_m=20.0), noise=True)
     from seat_control.level import LevelReference

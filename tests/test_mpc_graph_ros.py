@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 from seat_control.comfort.metrics import evaluate
-from seatstack.analysis.extract import load_run
-from seatstack.engine import Scenario, run_scenario
+from seat_analysis.extract import load_run
+from seat_study.engine import Scenario, run_scenario
 
 pytestmark = pytest.mark.ros
 
@@ -66,7 +66,7 @@ def _offline(ctrl: str, n_steps: int):
 
 @pytest.mark.parametrize("ctrl", ["lqr", "mpc"])
 def test_lockstep_hump_drive_equals_the_offline_engine(drives, ctrl):
-    from seatstack.summary import uniform_accel
+    from seat_analysis.summary import uniform_accel
     run = drives[ctrl]
     assert np.all(run.applied_age == 0) and len(run.applied_age) == DRIVE_S * 1000
     ref = _offline(ctrl, len(run.state_stamp_ns))

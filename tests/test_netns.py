@@ -140,7 +140,7 @@ def _case(netns: dict, run_dir: Path, run_args: list[str],
             os.killpg(launcher.pid, signal.SIGINT)
             launcher.wait(30)
     assert launcher.returncode == 0, stderr
-    from seatstack.analysis.extract import load_run
+    from seat_analysis.extract import load_run
     run = load_run(run_dir)
     sim = run.last_diagnostic("seat_sim")["values"]
     errors = [st["message"] for _t, st in run.diagnostics

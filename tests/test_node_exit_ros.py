@@ -82,7 +82,7 @@ def test_a_node_that_exits_mid_drive_ends_the_run_with_an_error_naming_it(tmp_pa
         while not (sim_log.exists() and "stepping" in sim_log.read_text(errors="replace")):
             assert p.poll() is None and time.monotonic() < deadline, p.communicate()
             time.sleep(0.2)
-        os.kill(_pid_of("seatstack.nodes.bridge_node", str(run_dir), 30), signal.SIGTERM)
+        os.kill(_pid_of("seat_telemetry.nodes.bridge_node", str(run_dir), 30), signal.SIGTERM)
         _out, err = p.communicate(timeout=120)
     finally:
         if p.poll() is None:

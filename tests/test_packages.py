@@ -26,6 +26,9 @@ PACKAGES = {
     "road_profile": ("road_profile", "road_profile/road_profile"),
     "seat_control": ("seat_control", "seat_control/seat_control"),
     "seat_hardware": ("seat_hardware", "seat_hardware/seat_hardware"),
+    "seat_study": ("seat_study", "seat_study/seat_study"),
+    "seat_analysis": ("seat_analysis", "seat_analysis/seat_analysis"),
+    "seat_telemetry": ("seat_telemetry", "seat_telemetry/seat_telemetry"),
     "seatstack": ("ros2_ws/src/seatstack", "ros2_ws/src/seatstack/seatstack"),
 }
 
@@ -132,6 +135,61 @@ def test_sibling_dependencies_are_the_drawing_and_have_no_cycle():
     except CycleError as e:      # pragma: no cover - the failure message
         pytest.fail(f"import cycle between packages: {e.args[1]}")
     assert order[0] == "seat_common" and order[-1] == "seatstack"
+
+
+def _module_of(f: Path) -> str:
+    for pkg, (_, src) in PACKAGES.items():
+        root = REPO / src
+        if f.is_relative_to(root):
+            parts = [pkg, *f.relative_to(root).with_suffix("").parts]
+            return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+    raise AssertionError(f)
+
+
+def file_graph() -> dict[str, set[str]]:
+    """Module -> the package modules it imports (at module level or inside a function:
+    a lazy import is an import too), for every file of every package."""
+    files = {_module_of(f): f for pkg in PACKAGES for f in _files(pkg)
+             if f.is_relative_to(REPO / PACKAGES[pkg][1])}
+    graph: dict[str, set[str]] = {m: set() for m in files}
+    for mod, f in files.items():
+        is_pkg = f.name == "__init__.py"
+        base = mod.split(".") if is_pkg else mod.split(".")[:-1]
+        for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"), str(f))):
+            targets = []
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                root = (node.module or "") if node.level == 0 else ".".join(
+                    base[:len(base) - node.level + 1] + ([node.module] if node.module else []))
+                targets = [root] + [f"{root}.{a.name}" for a in node.names]
+            for t in targets:
+                while t and t not in files:
+                    t = t.rpartition(".")[0]
+                if t and t != mod and not mod.startswith(t + "."):
+                    graph[mod].add(t)
+    return graph
+
+
+def test_no_import_cycle_between_files():
+    graph = file_graph()
+    # the graph sees relative, absolute and lazy imports (what a cycle would be made of)
+    assert "seat_study.compare_figures" in graph["seat_study.compare"]
+    assert {"seat_control.mpc", "seat_control.pid"} <= graph["seat_control.controllers"]
+    try:
+        list(TopologicalSorter(graph).static_order())
+    except CycleError as e:
+        pytest.fail(f"import cycle between files: {' -> '.join(e.args[1])}")
+
+
+def test_no_package_holds_more_than_a_quarter_of_the_lines():
+    def lines(files) -> int:
+        return sum(len(f.read_text(encoding="utf-8").splitlines()) for f in files)
+    per = {pkg: lines(_files(pkg)) for pkg in PACKAGES}
+    total = sum(per.values()) + lines((REPO / "benchmarks").glob("*.py")) + lines(
+        (REPO / "tools").glob("*.py"))
+    big = {p: f"{100 * n / total:.0f} %" for p, n in per.items() if n > total / 4}
+    assert not big, f"packages over 25 % of the {total} lines: {big}"
 
 
 def test_a_cycle_is_caught():

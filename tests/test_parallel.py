@@ -14,8 +14,9 @@ from pathlib import Path
 import pytest
 from cluster_helpers import first_time, local_cluster
 
-from seatstack.errors import BagError, LaunchError
-from seatstack.parallel import Backend, backend_from_args, map_jobs
+from seat_common.errors import BagError
+from seat_study.errors import StudyError
+from seat_study.parallel import Backend, backend_from_args, map_jobs
 
 
 # job functions live at module level: Dask pickles them by reference
@@ -134,11 +135,11 @@ def test_backend_options():
     assert backend_from_args(4, None, n_items=1) == Backend("serial")
     assert backend_from_args(8, None, n_items=3) == Backend("local", workers=3)
     assert backend_from_args(None, "tcp://h:8786") == Backend("dask", address="tcp://h:8786")
-    with pytest.raises(LaunchError, match="--jobs and --scheduler"):
+    with pytest.raises(StudyError, match="--jobs and --scheduler"):
         backend_from_args(2, "tcp://h:8786")
-    with pytest.raises(LaunchError, match="--jobs must be at least 1"):
+    with pytest.raises(StudyError, match="--jobs must be at least 1"):
         backend_from_args(0, None)
-    with pytest.raises(LaunchError, match="not one of"):
+    with pytest.raises(StudyError, match="not one of"):
         Backend("threads")
 
 

@@ -20,7 +20,7 @@ from seat_sim.discrete import discretize
 from seat_sim.kernels import plant_step
 from seat_sim.model import equilibrium_state
 from seat_sim.params import TABLE1
-from seatstack.engine import Scenario, road_samples
+from seat_study.engine import Scenario, road_samples
 
 KA = TABLE1.ka
 DT = 1e-3

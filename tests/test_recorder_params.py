@@ -7,9 +7,9 @@ import pytest
 
 from seat_common.bag.writer import MIN_SPLIT_SIZE_BYTES
 from seat_common.paramspec import ParamSpecError, validate_value
-from seatstack.errors import LaunchError
+from seat_telemetry.errors import TelemetryError
 from seatstack.launch.graph import NODES, node_specs
-from seatstack.nodes.recorder_params import (ALL_TOPICS, RECORDER_PARAMS, TopicRequest,
+from seat_telemetry.nodes.recorder_params import (ALL_TOPICS, RECORDER_PARAMS, TopicRequest,
                                              check_params, parse_topics)
 
 
@@ -68,5 +68,5 @@ def test_topics_entries():
         with pytest.raises(ParamSpecError) as info:
             check_params({"topics": list(topics)})
         assert str(info.value) == message
-    with pytest.raises(LaunchError, match="listed twice"):
+    with pytest.raises(TelemetryError, match="listed twice"):
         parse_topics(["/a", "/a"])

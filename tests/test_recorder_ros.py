@@ -87,7 +87,7 @@ def start_publisher(procs, tmp_path: Path, prefix: str, n: int, kinds: str,
 
 
 def start_recorder(procs, bag_dir: Path, topics: list[str], *params: str):
-    args = ["-m", "seatstack.nodes.recorder_node", "--ros-args", "-p", f"bag_dir:={bag_dir}",
+    args = ["-m", "seat_telemetry.nodes.recorder_node", "--ros-args", "-p", f"bag_dir:={bag_dir}",
             "-p", f"topics:={json.dumps(topics)}"]
     for p in params:
         args += ["-p", p]
@@ -112,7 +112,7 @@ def test_take_raw_seam():
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import Imu
 
-    from seatstack.nodes.recorder_node import take_raw
+    from seat_telemetry.nodes.recorder_node import take_raw
 
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -349,7 +349,7 @@ def test_node_and_launcher_accept_the_same_recorder_parameters(tmp_path):
     import rclpy
 
     from seatstack.launch.graph import NODES, RunOptions, build_params, node_specs
-    from seatstack.nodes.recorder_node import RecorderNode
+    from seat_telemetry.nodes.recorder_node import RecorderNode
 
     specs = node_specs(next(n for n in NODES if n.name == "recorder"))
     context = rclpy.Context()

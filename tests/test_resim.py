@@ -1,4 +1,4 @@
-"""The re-simulation from the plant's record (seatstack.analysis.resim), on synthetic runs
+"""The re-simulation from the plant's record (seat_analysis.resim), on synthetic runs
 made by the offline engine, with no ROS: what it accepts, what it detects, and its counts."""
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ from seat_control.closed_loop import simulate_with_ages
 from seat_common.interfaces import APPLIED_FRESH, APPLIED_HELD, APPLIED_PASSIVE
 from seat_sim.model import equilibrium_state
 from seat_sim.params import TABLE1
-from seatstack.analysis.extract import RunData
-from seatstack.analysis.resim import applied_counts, resimulate
-from seatstack.engine import Scenario, _model, controller_for, road_samples
+from seat_analysis.extract import RunData
+from seat_analysis.resim import applied_counts, resimulate
+from seat_study.engine import Scenario, _model, controller_for, road_samples
 from seatstack.errors import BagError
 
 T0 = 1_700_000_000_000_000_000

@@ -536,7 +536,7 @@ def test_emulator_builds_the_node_road(monkeypatch):
 
 
 def test_offline_engine_scenario_includes_the_events():
-    from seatstack.engine import Scenario, road_samples
+    from seat_study.engine import Scenario, road_samples
     sc = Scenario(road_class="C", seed=2, speed_kmh=36.0, distance_m=150.0,
                   road_events=("hump:circular:h=0.075,l=3.7@100",))
     assert sc.road_spec() == RoadSpec("C", seed=2, events=(ALL[0],))

@@ -123,7 +123,7 @@ def test_the_readers_of_the_plant_run_their_middleware_under_sched_fifo(tmp_path
     pf = write_params(params, tmp_path / "params.yaml")
     nodes = {}
     for name, module in (("comfort_monitor", "seat_control.nodes.comfort_monitor_node"),
-                         ("recorder", "seatstack.nodes.recorder_node")):
+                         ("recorder", "seat_telemetry.nodes.recorder_node")):
         assert params[name]["ros__parameters"]["rt_middleware_priority"] == \
             ANCILLARY_MIDDLEWARE_PRIORITY < params["seat_sim"]["ros__parameters"][
                 "rt_middleware_priority"]

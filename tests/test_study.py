@@ -10,7 +10,7 @@ import pytest
 
 from seat_control.closed_loop import simulate, simulate_reference_python
 from seat_control.controllers import make_controller
-from seatstack.engine import Scenario, road_samples, run_scenario
+from seat_study.engine import Scenario, road_samples, run_scenario
 from seat_sim import TABLE1, discretize
 
 SEATSTACK = [sys.executable, "-m", "seatstack.cli"]

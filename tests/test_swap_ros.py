@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from seat_control.comfort import evaluate
-from seatstack.analysis.extract import load_run
-from seatstack.summary import uniform_accel
+from seat_analysis.extract import load_run
+from seat_analysis.summary import uniform_accel
 
 pytestmark = pytest.mark.ros
 
@@ -52,7 +52,7 @@ def test_both_plants_are_the_simulators_kernel_on_the_same_road(both):
     """Replaying each run's record of the commands applied (the simulator's /seat/applied; the
     driver's, with the u the device reported) through the simulator's kernel, on the road the
     simulator run recorded, gives that run's recorded states."""
-    from seatstack.analysis.resim import plant_from_run, resimulate, road_from_bag
+    from seat_analysis.resim import plant_from_run, resimulate, road_from_bag
     zeta = road_from_bag(both["sim_dir"] / "graph")
     for plant, tol in (("sim", 1e-9), ("driver", 1e-5)):
         run = both[plant]

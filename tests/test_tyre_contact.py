@@ -16,7 +16,7 @@ from seat_common.bag import BagWriter
 from seat_sim.errors import ParameterError
 from seat_sim.params import GRAVITY_M_S2, TABLE1
 from seat_sim.tyre import time_off_road
-from seatstack.engine import RESULT_KEYS, Scenario, run_scenario
+from seat_study.engine import RESULT_KEYS, Scenario, run_scenario
 
 DT = 1e-3
 #: D road at 60 km/h, seed 0, 250 m: the wheel leaves the road (docs/fidelity.md, 3.1)
@@ -66,7 +66,7 @@ def test_engine_time_off_the_road_equals_an_independent_count():
 
 
 def test_comparison_row_counts_the_same_time_off_the_road():
-    from seatstack.study.compare import CompareScenario, compare_markdown, run_one
+    from seat_study.compare import CompareScenario, compare_markdown, run_one
     cs = CompareScenario("random", OFF["road_class"], OFF["speed_kmh"], 250.0, OFF["seed"])
     row = run_one(cs, "passive")
     r = run_scenario(cs.scenario("passive"))
@@ -101,9 +101,9 @@ def _tyre_bag(path, z_dyn: np.ndarray, skip: frozenset = frozenset()):
 
 
 def test_replay_analysis_reports_the_time_off_the_road(tmp_path):
-    from seatstack.analysis.extract import load_run
-    from seatstack.analysis.pipeline import signal_summary
-    from seatstack.analysis.report import _signal_blocks
+    from seat_analysis.extract import load_run
+    from seat_analysis.pipeline import signal_summary
+    from seat_analysis.report import _signal_blocks
     z_st = TABLE1.static_tyre_force_n
     z_dyn = np.full(3000, 1000.0)
     z_dyn[1000:1025] = -z_st - 500.0     # 25 ms with Z = -500 N

@@ -8,7 +8,7 @@
 Prints two Markdown tables: (1) each controller's a_w, peak stroke and peak command with the
 reference on against the same drives on absolute heights (the paper's 14 scenarios x seeds,
 250 m); (2) each controller's mean command and stroke after a 5 and a 10 cm step and on a
-6 % grade, with the full state and on the Kalman estimate (seatstack.study.level). About
+6 % grade, with the full state and on the Kalman estimate (seat_study.level). About
 10 minutes for 5 seeds on one core of the 2-core machine, most of it the MPC.
 """
 from __future__ import annotations
@@ -18,7 +18,7 @@ import sys
 
 from rich.progress import Progress
 
-from seatstack.study.level import RISE_EVENTS, cost_summary, level_cost, rise_response
+from seat_study.level import RISE_EVENTS, cost_summary, level_cost, rise_response
 
 CONTROLLERS = ("lqr", "mpc", "pid", "skyhook", "lqg")
 

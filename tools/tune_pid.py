@@ -8,7 +8,7 @@ Run (about 2 minutes on the 2-core dev box; one core)::
 
 Objective: the mean ISO 2631-1 a_w (Wk-weighted RMS, the metric of
 :func:`seat_control.comfort.metrics.evaluate`) over the paper's 14 (road class, speed)
-scenarios (:data:`seatstack.engine.PAPER_SCENARIOS`), each a short drive of
+scenarios (:data:`seat_study.engine.PAPER_SCENARIOS`), each a short drive of
 ``--distance-m`` (default 100 m, not the study's 250 m, to keep one evaluation near 25 ms)
 on road seed(s) ``--seeds`` (default 0), from the static equilibrium on the road's first
 sample. Penalties, added to the objective at 10 per unit of the worst relative violation (so
@@ -62,7 +62,7 @@ from seat_control.pid import (DEFAULT_DERIV_FILTER_S, DEFAULT_GAINS, PidGains, m
 from seat_sim.discrete import discretize
 from seat_sim.model import Z1D, equilibrium_state
 from seat_sim.params import TABLE1
-from seatstack.engine import PAPER_SCENARIOS, Scenario, road_samples
+from seat_study.engine import PAPER_SCENARIOS, Scenario, road_samples
 
 #: Search box: Kp [N s/m], Ki [N/m], Kd [kg], leak_s [s].
 BOUNDS = ((0.0, 10000.0), (0.0, 200000.0), (0.0, 2000.0), (0.02, 5.0))

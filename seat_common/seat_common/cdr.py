@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["FAST_TYPES", "MAX_LAYOUTS", "CdrError", "Layout", "Walker", "RoadChunkReader",
+__all__ = ["read_diagnostic_array", "FAST_TYPES", "MAX_LAYOUTS", "CdrError", "Layout", "Walker", "RoadChunkReader",
            "JointStateView", "JointStateReader", "decode_batch", "walk", "read_at"]
 
 #: Layouts per batch tried vectorised before finishing the batch message by message.
@@ -403,6 +403,33 @@ class RoadChunkReader:
         raw = np.frombuffer(data, dtype=np.uint8)
         return (keys, raw[keys].copy(), np.array(zpos, dtype=np.int64),
                 np.array(tpos, dtype=np.int64), np.array(has_z, dtype=bool), w.end)
+
+
+def read_diagnostic_array(data: bytes) -> list[dict]:
+    """The statuses of one ``diagnostic_msgs/DiagnosticArray`` from its CDR bytes: a list of
+    ``{"name", "level" (int), "message", "hardware_id", "values" {key: value}}``, as the
+    analysis keeps them (no rclpy).
+
+    Raises
+    ------
+    CdrError
+        If the bytes are not a plain-CDR DiagnosticArray.
+    """
+    w = Walker(bytes(data))
+    w.header()
+    out = []
+    for _ in range(w.length()):                  # status
+        w._need(1)
+        level = w.data[w.pos]
+        w.pos += 1
+        name, message, hardware_id = w.string(), w.string(), w.string()
+        values = {}
+        for _kv in range(w.length()):
+            key = w.string()
+            values[key] = w.string()
+        out.append({"name": name, "level": int(level), "message": message,
+                    "hardware_id": hardware_id, "values": values})
+    return out
 
 
 class JointStateView(NamedTuple):

@@ -6,8 +6,8 @@ from __future__ import annotations
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from sensor_msgs.msg import Imu, JointState
 
-from seat_common.cdrtemplate import CdrTemplate
-from seat_common.interfaces import STATE_JOINTS
+from .cdrtemplate import CdrTemplate
+from .interfaces import STATE_JOINTS
 
 __all__ = ["imu_message", "imu_template", "state_template", "vector_template",
            "tyre_template", "TYRE_FRAME"]

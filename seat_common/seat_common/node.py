@@ -19,8 +19,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from seat_common.interfaces import TOPICS, QosSpec
-from seat_common.paramspec import ParamSpec, ParamSpecError, validate_value
+from .interfaces import TOPICS, QosSpec
+from .paramspec import ParamSpec, ParamSpecError, validate_value
 
 __all__ = ["qos_profile", "mark_finished", "declare_params", "check_unknown_overrides", "param_values",
            "Diagnostics", "apply_rt_settings", "apply_rt_params", "middleware_threads", "rt_permission",
@@ -165,7 +165,7 @@ class Diagnostics:
     """Publishes one DiagnosticStatus per node on /diagnostics (hardware_id = node name)."""
 
     def __init__(self, node: Node, topic: str = "/diagnostics", hardware_id: str = ""):
-        from seat_common.interfaces import RECORDED_PUB
+        from .interfaces import RECORDED_PUB
         self._node = node
         self._pub = node.create_publisher(DiagnosticArray, topic, qos_profile(RECORDED_PUB))
         self.publisher = self._pub

@@ -18,12 +18,7 @@ setup(
     ],
     install_requires=["setuptools"],
     zip_safe=False,
-    description="Bringup, launcher, recorder, offline study and bag analysis for the seat stack",
+    description="Bringup of the seat stack: the seatstack CLI, the launcher, its parameters, "
+                "the launch file and the Foxglove layout",
     license="Apache-2.0",
-    entry_points={
-        "console_scripts": [
-            "recorder = seatstack.nodes.recorder_node:main",
-            "foxglove_bridge = seatstack.nodes.bridge_node:main",
-        ]
-    },
 )

@@ -22,13 +22,13 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 NODES = [
-    ("seatstack", "recorder", "recorder"),
+    ("seat_telemetry", "recorder", "recorder"),
     ("seat_control", "comfort_monitor", "comfort_monitor"),
     ("seat_control", "lqr_controller", "lqr_controller"),
     ("road_profile", "road_profile_node", "road_profile"),
     ("seat_sim", "seat_sim_node", "seat_sim"),
 ]
-BRIDGE = ("seatstack", "foxglove_bridge", "foxglove_bridge")
+BRIDGE = ("seat_telemetry", "foxglove_bridge", "foxglove_bridge")
 
 
 def _nodes(context):

@@ -8,6 +8,8 @@ from road_profile.errors import RoadError
 from seat_common.errors import BagError
 from seat_control.errors import ComfortInputError, DesignError
 from seat_sim.errors import ParameterError
+from seat_study.errors import StudyError
+from seat_telemetry.errors import TelemetryError
 
 __all__ = ["SeatstackError", "BagError", "LaunchError", "USER_ERRORS"]
 
@@ -21,5 +23,6 @@ class LaunchError(SeatstackError):
 
 
 #: Errors caught by the CLI and printed as one ``ERROR:`` line (exit 2).
-USER_ERRORS = (SeatstackError, BagError, RoadError, ParameterError, DesignError, ComfortInputError,
-               FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError)
+USER_ERRORS = (SeatstackError, StudyError, TelemetryError, BagError, RoadError, ParameterError,
+               DesignError, ComfortInputError, FileNotFoundError, IsADirectoryError,
+               NotADirectoryError, PermissionError)

@@ -29,9 +29,9 @@ from pathlib import Path
 import numpy as np
 import psutil
 
-from ..launch.cpu import TARGETS_PERCENT, DriveCpuWatch
-from ..launch.graph import BRIDGE_NODE, NODES, RunOptions, build_params, write_params
-from ..launch.processes import ProcessLauncher, graph_env
+from seatstack.launch.cpu import TARGETS_PERCENT, DriveCpuWatch
+from seatstack.launch.graph import BRIDGE_NODE, NODES, RunOptions, build_params, write_params
+from seatstack.launch.processes import ProcessLauncher, graph_env
 
 __all__ = ["run_variant", "stats_from_record", "lockstep_figures", "cpu_hog"]
 
@@ -160,7 +160,7 @@ def _controller_diagnostics(run_dir: Path) -> dict:
     """The controller node's last full /diagnostics values in the run's bag ({} if none):
     the last periodic status (a stale-state report at the end of the drive carries only the
     counters)."""
-    from ..analysis.extract import load_run
+    from seat_analysis.extract import load_run
     try:
         sts = [st["values"] for _t, st in load_run(run_dir).diagnostics
                if "lqr_controller" in st["name"]]
@@ -191,8 +191,8 @@ def _run_ours(tmp: Path, timing: Path, duration_s: float, compose: bool, rt: boo
     import json
     import threading
 
-    from ..commands.run import launch_graph
-    from ..launch.processes import die_with_parent
+    from seatstack.commands.run import launch_graph
+    from seatstack.launch.processes import die_with_parent
     opt = RunOptions(road="B", speed_kmh=100.0, controller=controller, duration_s=duration_s,
                      rt=rt, extra={**(extra or {}),
                                    "seat_sim": {**(extra or {}).get("seat_sim", {}),
@@ -268,7 +268,7 @@ def _start_naive(launcher: ProcessLauncher, role: str, duration_s: float, timing
     log = open(launcher.log_dir / f"naive_{role}.log", "w")
     p = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, env=launcher.env,
                          start_new_session=True)
-    from ..launch.processes import NodeProcess
+    from seatstack.launch.processes import NodeProcess
     proc = NodeProcess(f"naive_{role}", p, launcher.log_dir / f"naive_{role}.log")
     launcher.procs.append(proc)
     return proc

@@ -8,7 +8,7 @@ import os
 import re
 import time
 
-from ..errors import SeatstackError
+from seatstack.errors import SeatstackError
 
 __all__ = ["GraphError", "client", "node_name", "call", "change_state"]
 

@@ -5,7 +5,7 @@ directory. Writes ``DIR/report.md``, ``DIR/report.html`` (figures embedded), ``D
 (every number of the report) and the PNG figures, one folder per bag. See docs/analysis.md.
 
 **A fleet.** A directory that is not a run itself (searched recursively), a quoted glob, or
-``--group-by`` selects the fleet analysis (:mod:`seatstack.analysis.fleet`): a per-run table
+``--group-by`` selects the fleet analysis (:mod:`seat_analysis.fleet`): a per-run table
 and, per group, the daily exposure A(8) and daily VDV against Directive 2002/44/EC; cached,
 in parallel (``--jobs``, ``--scheduler``). Exit code 0; 3 when some runs failed (each named
 on one line, skipped, the rest analysed); 2 for bad input or when no run could be analysed.
@@ -16,8 +16,8 @@ import os
 import sys
 from pathlib import Path
 
-from ..errors import BagError
-from ..parallel import add_backend_args
+from seatstack.errors import BagError
+from seat_study.parallel import add_backend_args
 
 __all__ = ["add_parser", "run", "check_out_dir"]
 
@@ -112,7 +112,7 @@ class _Progress:
 
 
 def _is_fleet(args) -> bool:
-    from ..analysis.fleet_discover import selects_fleet
+    from seat_analysis.fleet_discover import selects_fleet
     return bool(args.fleet or args.group_by is not None or selects_fleet(args.bags))
 
 
@@ -124,9 +124,9 @@ def run(args) -> int:
               "read in this process", file=sys.stderr)
     from seat_sim.params import GRAVITY_M_S2
 
-    from ..analysis.extract import find_bag_dir
-    from ..analysis.pipeline import analyze, parse_remap
-    from ..analysis.report import write_report
+    from seat_analysis.extract import find_bag_dir
+    from seat_analysis.pipeline import analyze, parse_remap
+    from seat_analysis.report import write_report
     remap = parse_remap(args.topic)
     for bag in args.bags:           # a missing bag is refused before --out is created
         find_bag_dir(bag)
@@ -194,22 +194,22 @@ def run_fleet(args) -> int:
     """The fleet analysis (see the module doc); its exit code."""
     from seat_sim.params import GRAVITY_M_S2
 
-    from ..analysis.fleet import analyze_fleet
-    from ..analysis.fleet_cache import CACHE_FILE
-    from ..analysis.fleet_groups import parse_group_by
-    from ..analysis.fleet_report import hours, write_fleet
-    from ..analysis.fleet_run import FleetOptions
-    from ..analysis.pipeline import parse_remap
+    from seat_analysis.fleet import analyze_fleet
+    from seat_analysis.fleet_cache import CACHE_FILE
+    from seat_analysis.fleet_groups import parse_group_by
+    from seat_analysis.fleet_report import hours, write_fleet
+    from seat_analysis.fleet_run import FleetOptions
+    from seat_analysis.pipeline import parse_remap
     if args.label:
         raise BagError("--label names the bags of a per-bag report; a fleet's runs are "
                        "named by their paths")
     keys = parse_group_by(args.group_by)
     remap = parse_remap(args.topic)
-    from ..analysis.extract import _roles
+    from seat_analysis.extract import _roles
     _roles(remap)                                    # an unknown role: refused now
     opts = FleetOptions(gravity_m_s2=GRAVITY_M_S2 if args.gravity is None else args.gravity,
                         fs_hz=args.fs, remap=tuple(sorted(remap.items())))
-    from ..analysis.fleet_discover import discover
+    from seat_analysis.fleet_discover import discover
     discover(args.bags)                              # nothing found: refused before --out
     out = check_out_dir(Path(args.out))
     cache = None

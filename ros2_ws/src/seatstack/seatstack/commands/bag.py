@@ -42,8 +42,8 @@ def _add_play(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_play(args: argparse.Namespace) -> int:
-    from ..errors import BagError
-    from ..replay import play
+    from seatstack.errors import BagError
+    from seatstack.replay import play
 
     remap = {}
     for item in args.remap:

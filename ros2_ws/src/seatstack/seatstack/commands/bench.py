@@ -14,8 +14,8 @@ import json
 import math
 from pathlib import Path
 
-from ..errors import SeatstackError
-from ._controllers import ControllerOption
+from seatstack.errors import SeatstackError
+from seatstack.commands._controllers import ControllerOption
 
 __all__ = ["add_parser", "run"]
 
@@ -74,7 +74,7 @@ def run(args) -> int:
             raise SeatstackError("--lockstep measures the drive as `seatstack run --lockstep` "
                                  "starts it: without --live and --compose")
         return _run_lockstep(args)
-    from ..bench.runner import cpu_hog, run_variant
+    from seatstack.bench.runner import cpu_hog, run_variant
     hogs = cpu_hog(args.load, 3 * args.duration + 120) if args.load else []
     try:
         status = not args.json and not args.quiet
@@ -113,7 +113,7 @@ def run(args) -> int:
 
 def _run_lockstep(args) -> int:
     """``--lockstep``: the LQR drive, and the ``--controller`` one beside it."""
-    from ..bench.runner import cpu_hog, run_variant
+    from seatstack.bench.runner import cpu_hog, run_variant
     names = ["lqr"] + ([args.controller] if args.controller != "lqr" else [])
     hogs = cpu_hog(args.load, len(names) * (20 * args.duration + 120)) if args.load else []
     runs = {}

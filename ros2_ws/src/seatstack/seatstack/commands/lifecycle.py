@@ -30,12 +30,12 @@ def add_parser(p: argparse.ArgumentParser) -> None:
 def _state(node, name: str, timeout_s: float):
     from lifecycle_msgs.srv import GetState
 
-    from ._graph_client import call
+    from seatstack.commands._graph_client import call
     return call(node, GetState, f"{name}/get_state", GetState.Request(), timeout_s).current_state
 
 
 def run(args: argparse.Namespace) -> int:
-    from ._graph_client import GraphError, change_state, client, node_name
+    from seatstack.commands._graph_client import GraphError, change_state, client, node_name
 
     name = node_name(args.node)
     if not args.timeout > 0:

@@ -23,7 +23,7 @@ def _value(text: str):
     """YAML text -> a Python value rclpy can send (ints in a float list become floats)."""
     import yaml
 
-    from ._graph_client import GraphError
+    from seatstack.commands._graph_client import GraphError
     try:
         v = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
     from rclpy.parameter import Parameter, parameter_value_to_python
 
-    from ._graph_client import GraphError, call, client, node_name
+    from seatstack.commands._graph_client import GraphError, call, client, node_name
 
     name = node_name(args.node)
     if args.action in ("get", "set") and not args.name:

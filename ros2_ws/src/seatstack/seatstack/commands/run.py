@@ -14,13 +14,13 @@ from pathlib import Path
 
 from seat_common.bag import STORAGE_PRESETS
 
-from ..errors import LaunchError
-from ..launch.bringup import MANAGED, bring_up
-from ..launch.graph import (BRIDGE_NODE, RunOptions, build_params, emulator_args, graph_nodes,
+from seatstack.errors import LaunchError
+from seatstack.launch.bringup import MANAGED, bring_up
+from seatstack.launch.graph import (BRIDGE_NODE, RunOptions, build_params, emulator_args, graph_nodes,
                             write_params)
-from ..launch.processes import ProcessLauncher, graph_env
-from ..nodes.recorder_params import DEFAULT_STORAGE_PRESET
-from ._controllers import ControllerOption
+from seatstack.launch.processes import ProcessLauncher, graph_env
+from seat_telemetry.nodes.recorder_params import DEFAULT_STORAGE_PRESET
+from seatstack.commands._controllers import ControllerOption
 
 __all__ = ["add_parser", "run", "prepare_run_dir", "launch_graph"]
 
@@ -139,7 +139,7 @@ def launch_graph(opt: RunOptions, run_dir: Path, *, compose: bool = False,
     live = None
     clients = contextlib.ExitStack()          # the bring-up client, kept until the end
     if progress if status is None else status:
-        from ..live.monitor import LiveStatus
+        from seatstack.live.monitor import LiveStatus
         live = LiveStatus(env, drive_s, opt.speed_kmh, opt.namespace)
     try:
         if opt.live:
@@ -217,7 +217,7 @@ def _start_emulator(launcher: ProcessLauncher, opt: RunOptions, params: dict) ->
     import subprocess
     log_path = launcher.log_dir / "emulator.log"
     log = open(log_path, "w")
-    from ..launch.processes import NodeProcess, die_with_parent
+    from seatstack.launch.processes import NodeProcess, die_with_parent
     # like the nodes, it gets SIGTERM when the launcher dies (it stops stepping and exits)
     p = subprocess.Popen(emulator_args(opt, params), stdout=log, stderr=subprocess.STDOUT,
                          env=launcher.env, start_new_session=True,
@@ -340,7 +340,7 @@ def run(args) -> int:
     print(f"run directory: {run_dir}")
     launch_graph(opt, run_dir, compose=args.compose, network=args.network,
                  domain_id=args.domain_id, progress=not args.quiet)
-    from ..summary import print_summary, summarize_run
+    from seat_analysis.summary import print_summary, summarize_run
     ctl = params["lqr_controller"]["ros__parameters"]
     summary = summarize_run(run_dir, opt, offline=not args.no_offline, estimator=estimator,
                             kalman_design_speed_kmh=ctl.get("kalman_design_speed_kmh", 80.0),

@@ -31,7 +31,7 @@ def add_parser(p) -> None:
 
 
 def run(args) -> int:
-    from ..soak.runner import SoakOptions, format_report, run_soak
+    from seatstack.soak.runner import SoakOptions, format_report, run_soak
     warmup = args.warmup
     if warmup is None:
         warmup = min(30.0, args.duration / 5) if args.duration == args.duration else 0.0

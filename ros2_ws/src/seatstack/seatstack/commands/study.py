@@ -7,8 +7,8 @@ import sys
 import time
 from pathlib import Path
 
-from ..parallel import add_backend_args
-from ._controllers import ControllerOption
+from seat_study.parallel import add_backend_args
+from seatstack.commands._controllers import ControllerOption
 
 __all__ = ["add_parser", "run"]
 
@@ -91,7 +91,7 @@ def _progress_bar(label: str):
 
 
 def _compare(args, seeds) -> int:
-    from ..study.compare import parse_controllers, run_compare, write_compare
+    from seat_study.compare import parse_controllers, run_compare, write_compare
     ctrls = parse_controllers(args.compare)
     out = Path(args.out)
     t0 = time.perf_counter()
@@ -117,12 +117,12 @@ _MC_ONLY = (("--seed", "seed"), ("--controllers", "controllers"), ("--duration",
 
 
 def _monte_carlo(args) -> int:
-    from ..errors import SeatstackError
-    from ..parallel import backend_from_args
-    from ..study.montecarlo import McRanges, parse_range
-    from ..study.montecarlo_job import DEFAULT_MC_CONTROLLERS, parse_mc_controllers
-    from ..study.montecarlo_report import console_summary, write_monte_carlo
-    from ..study.montecarlo_run import check_length, run_monte_carlo
+    from seatstack.errors import SeatstackError
+    from seat_study.parallel import backend_from_args
+    from seat_study.montecarlo import McRanges, parse_range
+    from seat_study.montecarlo_job import DEFAULT_MC_CONTROLLERS, parse_mc_controllers
+    from seat_study.montecarlo_report import console_summary, write_monte_carlo
+    from seat_study.montecarlo_run import check_length, run_monte_carlo
     if args.seeds is not None:
         raise SeatstackError("--seeds does not go with --monte-carlo (the road seeds are "
                              "drawn; --seed S seeds the draw)")
@@ -178,8 +178,8 @@ def _monte_carlo(args) -> int:
 
 
 def run(args) -> int:
-    from ..errors import SeatstackError
-    from ..study.runner import StudyConfig, run_study
+    from seatstack.errors import SeatstackError
+    from seat_study.runner import StudyConfig, run_study
     if args.monte_carlo is not None:
         return _monte_carlo(args)
     for option, attr in _MC_ONLY:
@@ -210,13 +210,13 @@ def run(args) -> int:
         with _progress_bar("study") as prog:
             res = run_study(cfg, prog)
     t_sim = time.perf_counter() - t0
-    from ..study.report import write_tables
+    from seat_study.report import write_tables
     files = write_tables(res, out)
     if not args.no_figures:
-        from ..study.figures import write_figures
+        from seat_study.figures import write_figures
         files += write_figures(res, out)
     if args.estimation:
-        from ..study.estimation import run_estimation_comparison, write_estimation_outputs
+        from seat_study.estimation import run_estimation_comparison, write_estimation_outputs
         rows = run_estimation_comparison(seeds=cfg.seeds, distance_m=cfg.distance_m)
         files += write_estimation_outputs(rows, out / "estimation")
     print((out / "summary.md").read_text().split("\n## ")[0])

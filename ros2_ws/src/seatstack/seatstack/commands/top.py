@@ -11,7 +11,7 @@ import json
 import sys
 import time
 
-from ..errors import SeatstackError
+from seatstack.errors import SeatstackError
 
 __all__ = ["add_parser", "run"]
 
@@ -39,9 +39,9 @@ def run(args) -> int:
         raise SeatstackError(f"--domain-id must be 0..232, got {args.domain_id}")
     if args.json and not args.once:
         raise SeatstackError("--json needs --once (the live view is for a terminal)")
-    from ..launch.processes import graph_env
-    from ..live.monitor import DiagnosticsListener, StatusDisplay
-    from ..live.status import GraphStatus, plain_line, render
+    from seatstack.launch.processes import graph_env
+    from seatstack.live.monitor import DiagnosticsListener, StatusDisplay
+    from seatstack.live.status import GraphStatus, plain_line, render
     env = graph_env(args.network, args.domain_id)
     listener = DiagnosticsListener(GraphStatus(namespace=args.namespace), env).start()
     try:

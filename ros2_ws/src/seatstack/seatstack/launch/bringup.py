@@ -13,8 +13,8 @@ import os
 import time
 from collections.abc import Callable, Iterator
 
-from ..errors import LaunchError
-from .processes import ProcessLauncher
+from seatstack.errors import LaunchError
+from seatstack.launch.processes import ProcessLauncher
 
 __all__ = ["bring_up", "MANAGED", "graph_environment"]
 
@@ -57,7 +57,7 @@ def bring_up(launcher: ProcessLauncher, names: tuple[str, ...], timeout_s: float
     """
     from lifecycle_msgs.srv import ChangeState
 
-    from ..commands._graph_client import change_state, client
+    from seatstack.commands._graph_client import change_state, client
     ns = launcher.namespace.rstrip("/")
     full = {n: f"{ns}/{n}" if ns else f"/{n}" for n in names}
     own = contextlib.ExitStack()

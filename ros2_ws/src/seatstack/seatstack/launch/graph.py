@@ -20,11 +20,11 @@ from seat_common.interfaces import RECORDED_TOPICS
 from seat_sim.params import BusSeatParams
 from seat_common.paramspec import ParamSpec, ParamSpecError, validate_value
 
-from ..errors import LaunchError
+from seatstack.errors import LaunchError
 # the recorder's specs live with the node (rclpy-free module); RECORDER_PARAMS re-exported
-from ..nodes.recorder_params import RECORDER_PARAMS  # noqa: F401
-from ..nodes.recorder_params import check_params as check_recorder_params
-from ..nodes.bridge_params import check_params as check_bridge_params
+from seat_telemetry.nodes.recorder_params import RECORDER_PARAMS  # noqa: F401
+from seat_telemetry.nodes.recorder_params import check_params as check_recorder_params
+from seat_telemetry.nodes.bridge_params import check_params as check_bridge_params
 
 #: an absolute ROS namespace: /token[/token...], tokens [A-Za-z_][A-Za-z0-9_]*
 _NAMESPACE = re.compile(r"(/[A-Za-z_][A-Za-z0-9_]*)+/?")
@@ -43,8 +43,8 @@ class NodeSpec:
 
 
 NODES = (
-    NodeSpec("recorder", "seatstack.nodes.recorder_node",
-             "seatstack.nodes.recorder_params:RECORDER_PARAMS"),
+    NodeSpec("recorder", "seat_telemetry.nodes.recorder_node",
+             "seat_telemetry.nodes.recorder_params:RECORDER_PARAMS"),
     NodeSpec("comfort_monitor", "seat_control.nodes.comfort_monitor_node",
              "seat_control.nodes.comfort_monitor_node:MONITOR_PARAMS"),
     NodeSpec("lqr_controller", "seat_control.nodes.controller_node",
@@ -62,8 +62,8 @@ DRIVER_NODE = NodeSpec("seat_driver", "seat_hardware.nodes.driver_node",
 
 #: ``--live``: the Foxglove WebSocket bridge (read-only), started before the other nodes so
 #: that a viewer sees the whole drive
-BRIDGE_NODE = NodeSpec("foxglove_bridge", "seatstack.nodes.bridge_node",
-                       "seatstack.nodes.bridge_params:BRIDGE_PARAMS")
+BRIDGE_NODE = NodeSpec("foxglove_bridge", "seat_telemetry.nodes.bridge_node",
+                       "seat_telemetry.nodes.bridge_params:BRIDGE_PARAMS")
 
 #: every node that has a section in the params file (those not started are inert)
 _ALL_NODES = NODES + (DRIVER_NODE, BRIDGE_NODE)

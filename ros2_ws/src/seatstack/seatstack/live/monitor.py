@@ -13,7 +13,7 @@ import os
 import sys
 import threading
 
-from .status import GraphStatus, plain_line, render, status_from_msg
+from seatstack.live.status import GraphStatus, plain_line, render, status_from_msg
 
 __all__ = ["DiagnosticsListener", "StatusDisplay", "LiveStatus"]
 
@@ -38,7 +38,7 @@ class DiagnosticsListener:
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from rclpy.signals import SignalHandlerOptions
 
-        from ..launch.bringup import graph_environment
+        from seatstack.launch.bringup import graph_environment
         with graph_environment(self.env or {}):
             self._ctx = Context()
             rclpy.init(args=[], context=self._ctx,

@@ -20,7 +20,7 @@ __all__ = ["main"]
 
 
 def main(args=None) -> int:
-    from .recorder_node import RecorderNode
+    from seat_telemetry.nodes.recorder_node import RecorderNode
     return run_nodes([RecorderNode, ComfortMonitorNode, RoadNode], args)
 
 

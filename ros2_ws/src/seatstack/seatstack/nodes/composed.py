@@ -15,7 +15,7 @@ from seat_sim.nodes.sim_node import SimNode
 
 
 def main(args=None) -> int:
-    from .recorder_node import RecorderNode
+    from seat_telemetry.nodes.recorder_node import RecorderNode
     return run_nodes([RecorderNode, ComfortMonitorNode, ControllerNode, RoadNode, SimNode], args)
 
 

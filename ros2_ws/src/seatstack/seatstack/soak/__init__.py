@@ -3,7 +3,7 @@
 tests."""
 from __future__ import annotations
 
-from .bagcheck import (ActuatorModel, Applied, Trip, applied_commands, bag_integrity,
+from seatstack.soak.bagcheck import (ActuatorModel, Applied, Trip, applied_commands, bag_integrity,
                        passive_trips, plant_segments, rule_violations)
 
 __all__ = ["ActuatorModel", "Applied", "Trip", "applied_commands", "bag_integrity",

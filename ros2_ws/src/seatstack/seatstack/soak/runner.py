@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import LaunchError
-from .bagcheck import bag_integrity, passive_trips, rule_violations
+from seatstack.errors import LaunchError
+from seatstack.soak.bagcheck import bag_integrity, passive_trips, rule_violations
 
 __all__ = ["SoakOptions", "run_soak", "format_report"]
 
@@ -99,9 +99,9 @@ def run_soak(opt: SoakOptions, progress=None, status: bool = False) -> dict:
     (seatstack.live.monitor) on stderr."""
     import psutil
 
-    from ..commands.run import prepare_run_dir
-    from ..launch.graph import RunOptions, build_params, graph_nodes, write_params
-    from ..launch.processes import ProcessLauncher, graph_env
+    from seatstack.commands.run import prepare_run_dir
+    from seatstack.launch.graph import RunOptions, build_params, graph_nodes, write_params
+    from seatstack.launch.processes import ProcessLauncher, graph_env
 
     opt.validate()
     ropt = RunOptions(road=opt.road, speed_kmh=opt.speed_kmh, controller="lqr",
@@ -132,7 +132,7 @@ def run_soak(opt: SoakOptions, progress=None, status: bool = False) -> dict:
         for name in modules:
             start(name)
         if status:
-            from ..live.monitor import LiveStatus
+            from seatstack.live.monitor import LiveStatus
             live = LiveStatus(launcher.env, opt.duration_s, opt.speed_kmh).__enter__()
         sim = launcher.get("seat_sim")
         limit_s = opt.duration_s + 120.0
@@ -199,7 +199,7 @@ def run_soak(opt: SoakOptions, progress=None, status: bool = False) -> dict:
         if interrupted:
             launcher.stop(timeout_s=5.0)
         else:
-            from ..commands.run import RECORDER_STOP_S
+            from seatstack.commands.run import RECORDER_STOP_S
             names = [p.name for p in launcher.procs]
             # the last controller outlives the plant by >= 1 diagnostics period, so its
             # final command count is on /diagnostics (and in the bag)
@@ -330,7 +330,7 @@ def _plant_command_age_ms(run, t_from_ns: int, t_to_ns: int) -> float | None:
 
 
 def _bag_report(run_dir: Path, instances: list[_Instance], faults: list[dict]) -> dict:
-    from ..analysis.extract import load_run
+    from seat_analysis.extract import load_run
     from seat_common.bag import bag_info
     run = load_run(run_dir)
     counts = bag_info(run_dir / "graph").topic_counts
@@ -415,7 +415,7 @@ def _bag_report(run_dir: Path, instances: list[_Instance], faults: list[dict]) -
         loss["/road/profile"] = {"published_samples": n, "recorded": counts["/road/profile"],
                                  "source": "road_profile samples_published / chunk size"}
     # the plant's record: its rule, the physics replayed from it, and every watchdog trip
-    from ..analysis.pipeline import applied_summary
+    from seat_analysis.pipeline import applied_summary
     record = applied_summary(run, run_dir) or {}
     bad = rule_violations(run.applied_why, run.applied_age, run.applied_u, timeout_steps)
     record.update(timeout_steps=timeout_steps, rule_violations=int(bad.size),
