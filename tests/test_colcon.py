@@ -34,8 +34,8 @@ def built(tmp_path_factory):
     ("road_profile", "road_profile_node"),
     ("seat_hardware", "seat_driver_node"),
     ("seat_hardware", "seat_emulator"),
-    ("seatstack", "recorder"),
-    ("seatstack", "foxglove_bridge"),
+    ("seat_telemetry", "recorder"),
+    ("seat_telemetry", "foxglove_bridge"),
 ])
 @pytest.mark.slow
 def test_executables_install_to_lib_pkg(built, pkg, exe):

@@ -1,6 +1,6 @@
 """``foxglove_bridge``: the graph's topics, live, over the Foxglove WebSocket protocol.
 
-``seatstack run --live`` starts it; alone: ``python -m seatstack.nodes.bridge_node`` or the
+``seatstack run --live`` starts it; alone: ``python -m seat_telemetry.nodes.bridge_node`` or the
 ``foxglove_bridge`` executable of the colcon workspace. The Foxglove app connects to
 ``ws://127.0.0.1:8765`` (docs/live.md). Built on the Foxglove SDK (``foxglove-sdk``): it runs
 the server (protocol, subscriptions, per-client queues) in its own native threads.
