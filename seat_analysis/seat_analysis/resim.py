@@ -20,6 +20,7 @@ from seat_sim.model import equilibrium_state
 from seat_sim.params import BusSeatParams
 
 from seat_common.bag.reader import BagReader
+from seat_common.cdr import CdrError, RoadChunkReader
 from seat_common.errors import BagError
 from .extract import RunData, find_bag_dir
 
