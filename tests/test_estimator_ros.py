@@ -225,7 +225,7 @@ def test_the_nodes_filter_is_the_estimator_object_and_a_redesign_reaches_it():
             assert kf.stroke_limit_m == node.stroke_limit_m == 0.05
             n = kf.n_states
             np.testing.assert_array_equal(kf.K, gain_on_estimate(node.law.K, n))
-            ref = SteadyStateKalman(kf.design, node.law.K)
+            ref = SteadyStateKalman(kf.design, node.law)     # its gain and its road level
             rng = np.random.default_rng(2)
 
             def tick(k, imu=True):
