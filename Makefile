@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
-PKGS   := seat_common seat_sim road_profile seat_control seat_hardware seat_study seat_analysis seat_telemetry ros2_ws/src/seatstack .
+PKGS   := seat_common seat_sim road_profile seat_control seat_hardware seat_canopen seat_study seat_analysis seat_telemetry ros2_ws/src/seatstack .
 SETUPS := $(foreach p,$(PKGS),$(if $(filter .,$(p)),pyproject.toml,$(p)/setup.py))
 
 .PHONY: run test check study bench venv clean
