@@ -114,3 +114,14 @@ def test_a_broken_eds_is_refused_by_the_same_parser(tmp_path):
     bad.write_text(text.replace("[1018sub1]", "[1018sub1]\n[1018sub1]", 1), encoding="ascii")
     with pytest.raises(Exception):
         canopen.import_od(str(bad))
+
+
+def test_the_emulators_state_block_is_real64_one_object_per_tpdo(od):
+    """The recorded states are the drive's own doubles (the re-simulation is exact)."""
+    for sub in range(1, 9):
+        assert od[0x2130][sub].data_type == dt.REAL64
+    for n in range(4, 12):
+        m = od[0x1A00 + n - 1]
+        assert m[0].default == 1 and m[1].default == 0x21300040 | (n - 3) << 8
+    cob = [od[0x1800 + i][1].default for i in range(11)]
+    assert len(set(cob)) == 11, "every TPDO has its own COB-ID"

@@ -24,7 +24,8 @@ port, or a real ``socketcan can0``). What it implements:
 * the accelerometers as manufacturer objects of the drive (0x2120 seat, 0x2121 floor,
   REAL32, m/s^2 with gravity, REP 145), the stroke as the position actual value 0x6064 in
   increments of 0x2111 nm, and, unless ``--no-state``, the emulator's plant state block
-  0x2130 (7 states and the dynamic tyre force, REAL32) in TPDOs 4-7.
+  0x2130 (7 states and the dynamic tyre force, REAL64: the recorded states are the
+  drive's own, to the bit) in TPDOs 4-11.
 
 Its record (``--record FILE.json``, written at exit): per step the command u applied [-],
 the rules' reason code and the CiA 402 state, plus every event (trip, fault, EMCY) with
@@ -187,7 +188,7 @@ class Drive:
         self.network.add_node(self.node)
         self.node.tpdo.read(from_od=True)
         self.node.rpdo.read(from_od=True)
-        self.tpdos = [self.node.tpdo[i] for i in range(1, 8)]
+        self.tpdos = [self.node.tpdo[i] for i in range(1, 12)]
         self.network.subscribe(0x80, self._on_sync)
         self.network.subscribe(self.node.rpdo[1].cob_id, self._on_rpdo)
         self.node.nmt.state = "PRE-OPERATIONAL"     # boot-up message, then pre-operational
@@ -354,9 +355,9 @@ class Drive:
         n = 3
         if self.cfg.state_block:
             v = (x[0], x[1], x[2], x[3], x[4], x[5], x[6], tyre)
-            for i in range(4):
-                send(t[3 + i].cob_id, struct.pack("<ff", v[2 * i], v[2 * i + 1]))
-            n += 4
+            for i in range(8):
+                send(t[3 + i].cob_id, struct.pack("<d", v[i]))
+            n += 8
         self.c["tpdo_tx"] += n
 
     # ------------------------------------------------------------------ run
@@ -453,7 +454,7 @@ def parse_args(argv: list[str] | None = None) -> DriveConfig:
       metavar="SPEC")
     a("--plant", type=_plant_item, action="append", default=[], metavar="NAME=VALUE")
     a("--no-state", dest="state_block", action="store_false",
-      help="do not send the plant state (TPDOs 4-7 disabled), as a real seat")
+      help="do not send the plant state (TPDOs 4-11 disabled), as a real seat")
     a("--fault-at-s", type=float, default=d.fault_at_s,
       help="raise a drive fault (EMCY 0x4310) at this device time, s [0: never]")
     a("--record", default=d.record, help="write the drive's record to this JSON file")

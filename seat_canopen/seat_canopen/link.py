@@ -10,7 +10,7 @@ statusword). This module orders them:
   FAULT (only here: an explicit configure); SDO writes of the mode (0x6060 = 10), the
   abort connection option (0x6007), the torque limit (0x6072), the heartbeat times (0x1016
   consumer of this host, 0x1017 producer) and the PDO mapping (RPDO 1: controlword,
-  target torque; TPDOs 1-3, and 4-7 with the emulator's plant state);
+  target torque; TPDOs 1-3, and 4-11 with the emulator's plant state);
 * :meth:`activate` -- NMT operational, the SYNC cycle, Shutdown and Switch on;
   :meth:`enable` -- Enable operation (the plant starts at the next SYNC);
 * :meth:`deactivate` -- zero torque, then Disable operation; :meth:`cleanup` -- NMT stop.
@@ -49,10 +49,10 @@ SW_HELD, SW_DEADLINE = 0x0100, 0x4000
 RPDO_LAYOUT = ((0x6040, 0, 16), (0x6071, 0, 16))
 TPDO_LAYOUT = (((0x6041, 0, 16), (0x6077, 0, 16), (0x6074, 0, 16), (0x2110, 0, 16)),
                ((0x6064, 0, 32), (0x606C, 0, 32)),
-               ((0x2120, 0, 32), (0x2121, 0, 32)),
-               ((0x2130, 1, 32), (0x2130, 2, 32)), ((0x2130, 3, 32), (0x2130, 4, 32)),
-               ((0x2130, 5, 32), (0x2130, 6, 32)), ((0x2130, 7, 32), (0x2130, 8, 32)))
-_FMT = ("<HhhH", "<ii", "<ff", "<ff", "<ff", "<ff", "<ff")
+               ((0x2120, 0, 32), (0x2121, 0, 32))) + tuple(
+                   ((0x2130, i, 64),) for i in range(1, 9))
+_FMT = ("<HhhH", "<ii", "<ff") + ("<d",) * 8
+N_TPDO = len(TPDO_LAYOUT)       # 11 with the emulator's state block, 3 without
 
 
 class LinkError(RuntimeError):
@@ -89,7 +89,7 @@ class LinkConfig:
     drive_timeout_ms: int = 100       # the drive's heartbeat lost after this [ms]
     abort_option: int = 3             # 0x6007: 1 fault, 2 disable voltage, 3 quick stop
     max_torque_pm: int = 32500        # 0x6072 [per mille of the rated torque]
-    state_block: bool = True          # map TPDOs 4-7 (the emulator's plant state)
+    state_block: bool = True          # map TPDOs 4-11 (the emulator's plant state)
     sdo_timeout_s: float = 1.0
     lockstep: bool = False
     lockstep_wait_s: float = 30.0
@@ -142,9 +142,9 @@ class CanopenLink:
         self._thread: threading.Thread | None = None
         self._hb_task = None
         self._last_drive_hb = 0.0
-        self._parts: list = [None] * 7
+        self._parts: list = [None] * N_TPDO
         self._k_hi = 0
-        self._n_tpdo = 7 if cfg.state_block else 3
+        self._n_tpdo = N_TPDO if cfg.state_block else 3
 
     # ------------------------------------------------------------------ bus
     def open(self) -> None:
@@ -387,7 +387,7 @@ class CanopenLink:
         if i == 0:
             if self._parts[0] is not None:
                 self.c["incomplete_samples"] += 1
-            self._parts = [None] * 7
+            self._parts = [None] * N_TPDO
         elif self._parts[0] is None:
             return
         self._parts[i] = struct.unpack(_FMT[i], data)
@@ -396,7 +396,7 @@ class CanopenLink:
 
     def _assemble(self) -> None:
         p = self._parts
-        self._parts = [None] * 7
+        self._parts = [None] * N_TPDO
         sw, fa_pm, demand_pm, k16 = p[0]
         enabled = sw & 0x6F == 0x27
         if not self.started:
@@ -414,11 +414,11 @@ class CanopenLink:
         pos, vel = p[1]
         seat, floor = p[2]
         state = tyre = None
-        if self._n_tpdo == 7:
-            state = p[3] + p[4] + p[5] + (p[6][0],)
-            tyre = p[6][1]
+        if self._n_tpdo == N_TPDO:
+            state = tuple(v[0] for v in p[3:10])
+            tyre = p[10][0]
         self.on_sample(Sample(k, sw, fa_pm * self.rated_n * 1e-3,
-                              demand_pm * self.rated_n * 1e-3 / self.ka_n, pos * self.inc_m,
+                              demand_pm * (self.rated_n * 1e-3 / self.ka_n), pos * self.inc_m,
                               vel * self.inc_m, seat, floor, state,
                               math.nan if tyre is None else tyre))
 
