@@ -8,9 +8,14 @@ or ``slcan`` / ``socket://127.0.0.1:PORT``.
 """
 from __future__ import annotations
 
+import logging
 import threading
 
 import can
+
+# python-can's socketcand client logs every frame split across two TCP reads; it then
+# waits for the rest, as it should: not worth a line per frame
+logging.getLogger("can.interfaces.socketcand.socketcand").setLevel(logging.ERROR)
 
 __all__ = ["parse_bus_options", "bus_kwargs", "CountingBus"]
 

@@ -99,12 +99,14 @@ _SOCKETCAND_SETTLE_S = 0.05
 
 
 class _Client:
-    __slots__ = ("sock", "name", "inbuf", "out", "frames_in", "socketcand", "ready_at")
+    __slots__ = ("sock", "name", "inbuf", "out", "held", "frames_in", "socketcand",
+                 "ready_at")
 
     def __init__(self, sock: socket.socket, name: str, socketcand: bool) -> None:
         self.sock, self.name = sock, name
         self.inbuf = bytearray()
         self.out = bytearray()
+        self.held = bytearray()       # socketcand: frames until its handshake has settled
         self.frames_in = 0
         self.socketcand = socketcand
         self.ready_at = 0.0 if not socketcand else float("inf")
@@ -186,9 +188,10 @@ class Hub:
         for c in self.clients:
             if c is not src:
                 if c.socketcand:
-                    if now < c.ready_at:
-                        continue
                     scd = scd or format_socketcand(msg)
+                    if now < c.ready_at:      # held until its handshake has settled
+                        c.held += scd
+                        continue
                     c.out += scd
                 else:
                     line = line or format_slcan(msg)
@@ -351,6 +354,15 @@ class Hub:
                 self._deliver(src, msg)
             if self._pending:
                 timeout = min(timeout, max(0.0, self._pending[0][0] - now))
+            for c in self.clients:
+                if c.socketcand and c.ready_at:
+                    if now >= c.ready_at:
+                        c.ready_at = 0.0
+                        c.out += c.held
+                        c.held.clear()
+                        self._flush(c)
+                    else:
+                        timeout = min(timeout, c.ready_at - now)
             for msg in self.faults.babble(self.now_s()):
                 self._on_frame(None, msg)
             if self.faults.babbling:

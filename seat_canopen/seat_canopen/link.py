@@ -51,6 +51,8 @@ TPDO_LAYOUT = (((0x6041, 0, 16), (0x6077, 0, 16), (0x6074, 0, 16), (0x2110, 0, 1
                ((0x6064, 0, 32), (0x606C, 0, 32)),
                ((0x2120, 0, 32), (0x2121, 0, 32))) + tuple(
                    ((0x2130, i, 64),) for i in range(1, 9))
+#: lockstep bring-up: longest wait for the TPDOs of a SYNC before the next [s]
+_BRINGUP_SET_WAIT_S = 0.5
 _FMT = ("<HhhH", "<ii", "<ff") + ("<d",) * 8
 N_TPDO = len(TPDO_LAYOUT)       # 11 with the emulator's state block, 3 without
 
@@ -143,6 +145,11 @@ class CanopenLink:
         self._hb_task = None
         self._last_drive_hb = 0.0
         self._parts: list = [None] * N_TPDO
+        self._sets = 0                # complete TPDO sets received (samples or not)
+        self._free_run = False        # lockstep off while the drive is being disabled
+        self._sample_due = 0          # lockstep: the set the last SYNC asks for
+        #: lockstep: called before each SYNC once the drive runs (the readers' flush)
+        self.before_sync: Callable[[], None] | None = None
         self._k_hi = 0
         self._n_tpdo = N_TPDO if cfg.state_block else 3
 
@@ -243,7 +250,7 @@ class CanopenLink:
         for i in range(1, self._n_tpdo):
             self.node.tpdo[i + 1].add_callback(lambda m, i=i: self._on_tpdo(i, m))
         self.passive, self.passive_why = False, ""
-        self.started = False
+        self.started = self._free_run = False
         self.k = self.answered = -1
         self._cw, self._pm = node.rpdo_pointers[0x6040], node.rpdo_pointers[0x6071]
         self._cw.raw = 0
@@ -282,6 +289,7 @@ class CanopenLink:
 
     def deactivate(self) -> None:
         """Zero torque, then Disable operation (SWITCHED ON)."""
+        self._free_run = True
         self.send_torque(self.k, 0)
         try:
             self._transition("SWITCHED ON")
@@ -322,34 +330,58 @@ class CanopenLink:
         t0 = time.monotonic_ns()
         n = 0
         sync = self.network.sync
+        lockstep = self.cfg.lockstep
         while self._cycling:
-            if self.cfg.lockstep and self.started and self.answered < self.k:
-                end = time.monotonic() + self.cfg.lockstep_wait_s
-                while self._cycling and self.answered < self.k and not self.passive:
-                    self._answer.wait(0.1)
-                    self._answer.clear()
-                    if time.monotonic() > end:
-                        self.c["lockstep_timeouts"] += 1
-                        break
+            if lockstep:
+                self._lockstep_wait()
             else:
                 _now, steps = wait_for_deadline(t0 + (n + 1) * dt_ns, dt_ns)
                 if steps > 1:
                     self.c["overruns"] += 1
                     n += steps - 1
             n += 1
+            if n % 10 == 0:
+                self.check_drive_heartbeat(time.monotonic())
             if not self._cycling:
                 break
+            if self.before_sync is not None and lockstep and self.started:
+                self.before_sync()
             try:
                 with self._tx_lock:
                     if self._cw.raw != self._cw_sent:       # a state change of p402
                         self._cw_sent = self._cw.raw
                         self.node.rpdo[1].transmit()
                         self.c["rpdo_tx"] += 1
+                    self._sample_due = self._sets + 1
                     sync.transmit()
                 self.c["syncs"] += 1
             except can.CanError as exc:
                 self._on_bus_error(exc)
                 time.sleep(0.01)
+
+    def _lockstep_wait(self) -> None:
+        """Lockstep: the next SYNC once the TPDOs of the last one have come (before the
+        drive is enabled at most ``_BRINGUP_SET_WAIT_S``: the bring-up needs the TPDOs of a
+        few SYNCs, and the one that starts sample 0 must be answered before the next) and,
+        once the drive runs, the controller has answered the newest sample."""
+        if not self.started:
+            end = time.monotonic() + _BRINGUP_SET_WAIT_S
+            while self._cycling and self._sets < self._sample_due and time.monotonic() < end:
+                self._answer.wait(0.001)
+                self._answer.clear()
+            time.sleep(self.dt_s)         # the bring-up's SYNCs at most at the cycle rate
+            if not self.started:
+                return
+        end = time.monotonic() + self.cfg.lockstep_wait_s
+        while self._cycling and not self.passive and not self._free_run and (
+                self._sets < self._sample_due or self.answered < self.k):
+            self._answer.wait(0.05)
+            self._answer.clear()
+            now = time.monotonic()
+            self.check_drive_heartbeat(now)
+            if now > end:
+                self.c["lockstep_timeouts"] += 1
+                break
 
     def send_torque(self, j: int, pm: int) -> None:
         """RPDO 1 now: target torque ``pm`` [per mille of 0x6076] answering sample ``j``
@@ -401,6 +433,8 @@ class CanopenLink:
         enabled = sw & 0x6F == 0x27
         if not self.started:
             if not enabled:
+                self._sets += 1
+                self._answer.set()
                 return
             self.started = True
             self._k_hi = 0
@@ -410,6 +444,8 @@ class CanopenLink:
             if k < self.k - 0x8000:
                 k += 0x10000
         self.k = k
+        self._sets += 1               # after k and started: the lockstep SYNC waits on both
+        self._answer.set()
         self.c["samples"] += 1
         pos, vel = p[1]
         seat, floor = p[2]

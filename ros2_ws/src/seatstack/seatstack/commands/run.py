@@ -54,9 +54,13 @@ def add_parser(p) -> None:
                    help="the recorder's chunk compression, rosbag2's MCAP presets "
                         f"[{DEFAULT_STORAGE_PRESET}; none: uncompressed; docs/recording.md]")
     p.add_argument("--namespace", default="", help="ROS namespace for every node")
-    p.add_argument("--plant", default="sim", choices=("sim", "driver"),
+    p.add_argument("--plant", default="sim", choices=("sim", "driver", "canopen"),
                    help="sim: the simulator node; driver: the actuator driver node with the "
-                        "hardware emulator behind it (docs/hardware.md) [sim]")
+                        "hardware emulator behind it; canopen: the CiA 402 CANopen driver with "
+                        "the CAN hub and the emulated drive behind it (docs/hardware.md) [sim]")
+    p.add_argument("--no-state", action="store_true",
+                   help="--plant canopen: the emulated drive sends no plant state, as a real "
+                        "seat (needs --estimator kalman)")
     p.add_argument("--estimator", default=None, choices=("none", "kalman"),
                    help="none: the controller feeds back the plant's full state (the paper); "
                         "kalman: a Kalman estimate from the accelerometers and the stroke, "
@@ -154,6 +158,12 @@ def launch_graph(opt: RunOptions, run_dir: Path, *, compose: bool = False,
         if compose:
             launcher.start("composed", "seatstack.nodes.composed")
             main_proc = launcher.get("composed")
+        elif opt.plant == "canopen":
+            _start_canopen(launcher, opt, params, run_dir)
+            write_params(params, params_file)
+            for node in graph_nodes("canopen"):
+                launcher.start(node.name, node.module)
+            main_proc = launcher.get("seat_canopen")
         elif opt.plant == "driver":
             port = _start_emulator(launcher, opt, params)
             params["seat_driver"]["ros__parameters"]["port"] = port
@@ -229,6 +239,36 @@ def _start_emulator(launcher: ProcessLauncher, opt: RunOptions, params: dict) ->
                       lambda: f"hardware emulator exited: {proc.last_error()}",
                       f"hardware emulator did not start within 60 s; see {log_path}")
     return int(port)
+
+
+def _start_canopen(launcher: ProcessLauncher, opt: RunOptions, params: dict,
+                   run_dir: Path) -> None:
+    """Start the CAN hub and the emulated drive (no ROS); point the driver at the hub."""
+    from seatstack.launch.canopen import drive_args, hub_args
+    hub = _start_aux(launcher, "can_hub", hub_args(run_dir))
+    port = int(_await_log(hub, r"socketcand tcp [\d.]+:(\d+)", 60.0,
+                          lambda: f"CAN hub exited: {hub.last_error()}",
+                          f"the CAN hub did not listen within 60 s; see {hub.log_path}"))
+    params["seat_canopen"]["ros__parameters"]["bus_options"] = \
+        f"host=127.0.0.1,port={port},tcp_tune=true"
+    drive = _start_aux(launcher, "can_drive", drive_args(opt, params, port, run_dir))
+    _await_log(drive, r"drive: (ready)", 120.0,
+               lambda: f"emulated drive exited: {drive.last_error()}",
+               f"the emulated drive did not start within 120 s; see {drive.log_path}")
+
+
+def _start_aux(launcher: ProcessLauncher, name: str, args: list[str]):
+    """A non-ROS process of the graph, with its log in logs/NAME.log; SIGTERM when the
+    launcher dies."""
+    import subprocess
+    from seatstack.launch.processes import NodeProcess, die_with_parent
+    log_path = launcher.log_dir / f"{name}.log"
+    with open(log_path, "w") as log:
+        p = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, env=launcher.env,
+                             start_new_session=True, preexec_fn=die_with_parent())
+    proc = NodeProcess(name, p, log_path)
+    launcher.procs.append(proc)
+    return proc
 
 
 def _bridge_url(launcher: ProcessLauncher, limit_s: float = 60.0) -> str:
@@ -312,6 +352,7 @@ def run(args) -> int:
                      bag=args.bag, params=args.params, road_csv=args.road_csv,
                      road_events=tuple(args.road_events),
                      namespace=args.namespace, plant=args.plant, estimator=args.estimator,
+                     no_state=args.no_state,
                      rt=args.rt, lockstep=args.lockstep, live=args.live,
                      live_port=args.live_port, network=args.network,
                      extra=_extra(args))

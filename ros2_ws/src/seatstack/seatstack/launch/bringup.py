@@ -19,7 +19,8 @@ from seatstack.launch.processes import ProcessLauncher
 __all__ = ["bring_up", "MANAGED", "graph_environment"]
 
 #: managed nodes of each plant kind, in activation order
-MANAGED = {"sim": ("lqr_controller", "seat_sim"), "driver": ("lqr_controller", "seat_driver")}
+MANAGED = {"sim": ("lqr_controller", "seat_sim"), "driver": ("lqr_controller", "seat_driver"),
+           "canopen": ("lqr_controller", "seat_canopen")}
 
 _CONFIGURE, _ACTIVATE = 1, 3
 

@@ -29,7 +29,7 @@ from seat_telemetry.nodes.bridge_params import check_params as check_bridge_para
 #: an absolute ROS namespace: /token[/token...], tokens [A-Za-z_][A-Za-z0-9_]*
 _NAMESPACE = re.compile(r"(/[A-Za-z_][A-Za-z0-9_]*)+/?")
 
-__all__ = ["NodeSpec", "NODES", "DRIVER_NODE", "RunOptions", "build_params", "graph_nodes",
+__all__ = ["NodeSpec", "NODES", "DRIVER_NODE", "CANOPEN_NODE", "PLANTS", "RunOptions", "build_params", "graph_nodes",
            "emulator_args", "load_params_file", "node_specs", "BRIDGE_NODE"]
 
 
@@ -60,21 +60,29 @@ DRIVER_NODE = NodeSpec("seat_driver", "seat_hardware.nodes.driver_node",
                        "seat_hardware.nodes.driver_node:DRIVER_PARAMS")
 
 
+#: ``--plant canopen``: the CiA 402 CANopen driver replaces the simulator, with the CAN hub
+#: (the stand-in for the wire) and the emulated drive (non-ROS processes) behind it
+#: (seatstack.launch.canopen; docs/hardware.md, "CANopen")
+CANOPEN_NODE = NodeSpec("seat_canopen", "seat_canopen.nodes.canopen_driver_node",
+                        "seat_canopen.nodes.canopen_params:CANOPEN_PARAMS")
+#: the plant kinds of ``--plant`` and the node of each
+PLANTS = {"sim": "seat_sim", "driver": "seat_driver", "canopen": "seat_canopen"}
+
 #: ``--live``: the Foxglove WebSocket bridge (read-only), started before the other nodes so
 #: that a viewer sees the whole drive
 BRIDGE_NODE = NodeSpec("foxglove_bridge", "seat_telemetry.nodes.bridge_node",
                        "seat_telemetry.nodes.bridge_params:BRIDGE_PARAMS")
 
 #: every node that has a section in the params file (those not started are inert)
-_ALL_NODES = NODES + (DRIVER_NODE, BRIDGE_NODE)
+_ALL_NODES = NODES + (DRIVER_NODE, CANOPEN_NODE, BRIDGE_NODE)
 
 
 def graph_nodes(plant: str = "sim") -> tuple[NodeSpec, ...]:
     """The nodes of the graph for ``--plant sim|driver``, in start order (``--live`` starts
     :data:`BRIDGE_NODE` before them)."""
-    if plant == "driver":
+    if plant in ("driver", "canopen"):
         return tuple(n for n in NODES if n.name not in ("seat_sim", "road_profile")) + (
-            DRIVER_NODE,)
+            DRIVER_NODE if plant == "driver" else CANOPEN_NODE,)
     return NODES
 
 
@@ -99,7 +107,8 @@ class RunOptions:
     road_csv: str | None = None
     road_events: tuple[str, ...] = ()           # --road-event specs (road_profile.events)
     namespace: str = ""
-    plant: str = "sim"                           # "sim" or "driver" (+ hardware emulator)
+    plant: str = "sim"                           # "sim", "driver" or "canopen" (PLANTS)
+    no_state: bool = False                       # canopen: no plant state on the bus
     estimator: str | None = None                 # "none" | "kalman"; None: params file
     rt: bool = True                              # the real-time profile (rt_profile)
     lockstep: bool = False                       # simulated time owned by the plant
@@ -146,7 +155,7 @@ def rt_profile(plant: str = "sim") -> dict[str, dict[str, object]]:
     cpu = max((os.cpu_count() or 1) - 1, 0)
     common = dict(cpu_affinity=cpu, lock_memory=True, rt_middleware_priority=70,
                   rt_executor_priority=60)
-    plant_node = "seat_driver" if plant == "driver" else "seat_sim"
+    plant_node = PLANTS[plant]
     out: dict[str, dict[str, object]] = {plant_node: dict(rt_priority=80, **common),
                                          "lqr_controller": dict(rt_priority=79, **common),
                                          "comfort_monitor": dict(
@@ -227,8 +236,11 @@ def build_params(opt: RunOptions) -> dict[str, dict]:
     if opt.controller not in CONTROLLERS:
         raise LaunchError(f"--controller must be one of {', '.join(CONTROLLERS)}, "
                           f"got {opt.controller!r}")
-    if opt.plant not in ("sim", "driver"):
-        raise LaunchError(f"--plant must be sim or driver, got {opt.plant!r}")
+    if opt.plant not in PLANTS:
+        raise LaunchError(f"--plant must be one of {', '.join(PLANTS)}, got {opt.plant!r}")
+    if opt.no_state and opt.plant != "canopen":
+        raise LaunchError("--no-state needs --plant canopen (the emulated drive then sends "
+                          "no plant state, as a real seat)")
     if opt.estimator not in (None, "none", "kalman"):
         raise LaunchError(f"--estimator must be none or kalman, got {opt.estimator!r}")
     nodes = graph_nodes(opt.plant)
@@ -262,6 +274,10 @@ def build_params(opt: RunOptions) -> dict[str, dict]:
     merged["seat_sim"]["duration_s"] = dur
     merged["seat_sim"].setdefault("min_subscribers", 2)   # + the recorder
     merged["seat_driver"].setdefault("min_subscribers", 2)
+    merged["seat_canopen"]["duration_s"] = dur
+    merged["seat_canopen"].setdefault("min_subscribers", 2)
+    if opt.no_state:
+        merged["seat_canopen"]["state_block"] = False
     merged["lqr_controller"]["controller"] = opt.controller
     if opt.estimator is not None:
         merged["lqr_controller"]["estimator"] = opt.estimator
@@ -284,8 +300,11 @@ def build_params(opt: RunOptions) -> dict[str, dict]:
                 merged[node].setdefault(key, value)
     if opt.lockstep:
         # the plant (the simulator, or the driver with the emulator in lockstep) owns time
-        merged["seat_driver" if opt.plant == "driver" else "seat_sim"]["lockstep"] = True
+        merged[PLANTS[opt.plant]]["lockstep"] = True
         merged["lqr_controller"]["lockstep"] = True
+    if opt.no_state and merged["lqr_controller"].get("estimator", "none") != "kalman":
+        raise LaunchError("--no-state needs --estimator kalman: without the plant state the "
+                          "controller runs on a Kalman estimate from the bus signals")
     # 3. validate every value, and the physics of the plant parameters
     for node, params in merged.items():
         for key, value in params.items():
