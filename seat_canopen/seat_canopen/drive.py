@@ -268,6 +268,8 @@ class Drive:
 
     def _on_rpdo(self, can_id: int, data: bytes, ts: float) -> None:
         with self.lock:
+            if self.node.nmt.state != "OPERATIONAL":
+                return
             self.c["rpdo_rx"] += 1
             if len(data) != 4:
                 self.c["rpdo_bad_length"] += 1
@@ -309,6 +311,8 @@ class Drive:
     def _on_sync(self, can_id: int, data: bytes, ts: float) -> None:
         with self.lock:
             self.c["syncs"] += 1
+            if self.node.nmt.state != "OPERATIONAL":     # PDOs only when operational
+                return
             self.check_heartbeat(time.monotonic())
             extra = 0
             if not self.started:

@@ -150,12 +150,17 @@ class CanopenDriver:
     def cleanup(self) -> None:
         """NMT stop, close the bus."""
         self.active = False
-        if self.link is not None:
+        link = self.link
+        if link is not None:
             try:
-                self.link.cleanup()
+                link.cleanup()
             finally:
-                self.link.close()
+                link.close()
                 self.link = None
+                if link.bus is not None:
+                    self.port.event("INFO", f"bus closed: {link.bus.tx} frames sent, "
+                                    f"{link.bus.rx} received; " + ", ".join(
+                                        f"{n}={v}" for n, v in link.c.items()))
 
     # ------------------------------------------------------------------ commands
     def offer(self, stamp_ns: int, u: float, received_ns: int) -> None:

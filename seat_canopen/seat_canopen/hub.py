@@ -99,15 +99,16 @@ _SOCKETCAND_SETTLE_S = 0.05
 
 
 class _Client:
-    __slots__ = ("sock", "name", "inbuf", "out", "held", "frames_in", "socketcand",
-                 "ready_at")
+    __slots__ = ("sock", "name", "inbuf", "out", "held", "frames_in", "frames_out",
+                 "socketcand", "ready_at")
 
     def __init__(self, sock: socket.socket, name: str, socketcand: bool) -> None:
         self.sock, self.name = sock, name
         self.inbuf = bytearray()
         self.out = bytearray()
         self.held = bytearray()       # socketcand: frames until its handshake has settled
-        self.frames_in = 0
+        self.frames_in = 0            # frames it put on the bus
+        self.frames_out = 0           # frames of the others handed to its socket
         self.socketcand = socketcand
         self.ready_at = 0.0 if not socketcand else float("inf")
 
@@ -135,6 +136,7 @@ class Hub:
         self.log = can.Logger(log_path) if log_path else None
         self.log_path = log_path
         self.clients: list[_Client] = []
+        self.gone: list[dict] = []    # the counters of each client that left
         self.ctl_clients: dict[socket.socket, bytearray] = {}
         self._pending: list[tuple[float, int, _Client | None, can.Message]] = []
         self._n = 0
@@ -189,6 +191,7 @@ class Hub:
             if c is not src:
                 if c.socketcand:
                     scd = scd or format_socketcand(msg)
+                    c.frames_out += 1
                     if now < c.ready_at:      # held until its handshake has settled
                         c.held += scd
                         continue
@@ -196,6 +199,7 @@ class Hub:
                 else:
                     line = line or format_slcan(msg)
                     c.out += line
+                    c.frames_out += 1
                 self._flush(c)
         self.c["frames_bus"] += 1
         if self.log is not None:
@@ -239,6 +243,8 @@ class Hub:
         if c in self.clients:
             self.clients.remove(c)
             self.c["disconnects"] += 1
+            self.gone.append(dict(name=c.name, frames_in=c.frames_in,
+                                  frames_out=c.frames_out, unsent_bytes=len(c.out)))
             try:
                 self.sel.unregister(c.sock)
             except (KeyError, ValueError):
@@ -341,7 +347,10 @@ class Hub:
     def stats(self) -> dict:
         out = dict(self.c, injected=dict(self.faults.injected), t_s=round(self.now_s(), 6),
                    faults=[f.text for f in self.faults.specs],
-                   clients_now=[c.name for c in self.clients])
+                   clients_now=[c.name for c in self.clients],
+                   client_frames=[dict(name=c.name, frames_in=c.frames_in,
+                                       frames_out=c.frames_out)
+                                  for c in self.clients] + self.gone)
         return out
 
     # ------------------------------------------------------------------ loop

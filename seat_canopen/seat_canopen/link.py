@@ -183,6 +183,10 @@ class CanopenLink:
             self._hb_task.stop()
             self._hb_task = None
         if self.network is not None:
+            # let the bus take the last frames sent (the receiver reads them) before the
+            # socket closes: a TCP socket closed with frames of the others still unread
+            # resets the connection, and the peer may then drop what it had not read yet
+            time.sleep(0.05)
             try:
                 self.network.disconnect()
             except Exception:
