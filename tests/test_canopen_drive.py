@@ -8,7 +8,6 @@ drive and the link, slcan for the raw SDO host).
 """
 from __future__ import annotations
 
-import threading
 import time
 
 import can
@@ -17,9 +16,11 @@ import pytest
 from canopen.profiles.p402 import State402
 
 from seat_canopen.cia402 import State, next_state, statusword
-from seat_canopen.drive import EDS_PATH, Drive, DriveConfig
-from seat_canopen.hub import Hub
-from seat_canopen.link import CanopenLink, LinkConfig, LinkError
+from seat_canopen.drive import EDS_PATH
+from seat_canopen.link import LinkError
+
+from canopen_bench import Bench as _Bench
+from canopen_bench import wait_until as _wait
 
 _ALL = [State.NOT_READY, State.SWITCH_ON_DISABLED, State.READY, State.SWITCHED_ON,
         State.ENABLED, State.QUICK_STOP, State.FAULT_REACTION, State.FAULT]
@@ -51,57 +52,6 @@ def test_fault_is_left_only_on_a_rising_fault_reset():
 
 
 # --------------------------------------------------------------------- on the bus
-class _Bench:
-    """Hub, drive and host on one machine: the drive's own loop in a thread."""
-
-    def __init__(self, tmp_path, **drive_kw) -> None:
-        self.hub = Hub(log_path=str(tmp_path / "bus.asc"))
-        self.hub_thread = threading.Thread(target=self.hub.run, daemon=True)
-        self.hub_thread.start()
-        self.channel = f"socket://127.0.0.1:{self.hub.address[1]}"
-        self.scd = f"host=127.0.0.1,port={self.hub.socketcand_address[1]},tcp_tune=true"
-        self.drive = Drive(DriveConfig(interface="socketcand", channel="can0",
-                                       bus_options=self.scd, rate_hz=250.0,
-                                       record=str(tmp_path / "drive.json"), **drive_kw))
-        self.drive_thread = threading.Thread(target=self.drive.run, daemon=True)
-        self.drive_thread.start()
-        _wait(lambda: self.drive.network.bus is not None and len(self.hub.clients) == 1, 60)
-        self.settle()
-        self.samples: list = []
-        self.events: list = []
-        self.link: CanopenLink | None = None
-
-    def host(self, **kw) -> CanopenLink:
-        cfg = dict(interface="socketcand", channel="can0", bus_options=self.scd,
-                   eds=EDS_PATH, rate_hz=250.0)
-        cfg.update(kw)
-        self.link = CanopenLink(LinkConfig(**cfg), self.samples.append,
-                                lambda lv, text: self.events.append((lv, text)))
-        self.link.open()
-        self.settle()
-        return self.link
-
-    def settle(self) -> None:
-        """Until every socketcand client of the hub gets frames (after its handshake)."""
-        _wait(lambda: all(c.ready_at <= time.monotonic() for c in list(self.hub.clients)))
-
-    def close(self) -> None:
-        if self.link is not None:
-            self.link.close()
-        self.drive.running = False
-        self.drive_thread.join(10)
-        self.hub.running = False
-        self.hub_thread.join(5)
-        self.hub.close()
-
-
-def _wait(cond, timeout_s: float = 5.0) -> None:
-    end = time.monotonic() + timeout_s
-    while not cond():
-        assert time.monotonic() < end, "timed out"
-        time.sleep(0.002)
-
-
 @pytest.fixture
 def bench(tmp_path):
     b = _Bench(tmp_path)

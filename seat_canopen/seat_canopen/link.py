@@ -250,9 +250,18 @@ class CanopenLink:
                             "increment 0x2111 must be > 0")
         self._sdo("PDO mapping", self._map_pdos)
         node.setup_402_state_machine(read_pdos=False)
-        self.node.tpdo[1].add_callback(lambda m: self._on_tpdo(0, m))
-        for i in range(1, self._n_tpdo):
-            self.node.tpdo[i + 1].add_callback(lambda m, i=i: self._on_tpdo(i, m))
+        # every TPDO is checked here first; p402's own callbacks (the statusword) only see
+        # a TPDO of the right length (theirs would raise on a short one)
+        for i in range(self._n_tpdo):
+            m = node.tpdo[i + 1]
+            theirs = tuple(dict.fromkeys(cb for cb in m.callbacks
+                                         if not getattr(cb, "seat_link", False)))
+            m.callbacks.clear()
+
+            def checked(m, i=i, theirs=theirs) -> None:
+                self._on_tpdo(i, m, theirs)
+            checked.seat_link = True
+            m.add_callback(checked)
         self.passive, self.passive_why = False, ""
         self.started = self._free_run = False
         self.k = self.answered = -1
@@ -412,7 +421,7 @@ class CanopenLink:
         return pm
 
     # ------------------------------------------------------------------ frames in
-    def _on_tpdo(self, i: int, m) -> None:
+    def _on_tpdo(self, i: int, m, theirs: tuple = ()) -> None:
         data = m.data
         if len(data) != struct.calcsize(_FMT[i]):
             self.c["tpdo_bad_length"] += 1
@@ -420,6 +429,8 @@ class CanopenLink:
                 self._go_passive(f"TPDO {i + 1} of {len(data)} bytes (expected "
                                  f"{struct.calcsize(_FMT[i])})")
             return
+        for cb in theirs:
+            cb(m)
         if i == 0:
             if self._parts[0] is not None:
                 self.c["incomplete_samples"] += 1
