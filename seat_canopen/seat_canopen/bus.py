@@ -68,15 +68,23 @@ class CountingBus(can.BusABC):
         self.tx = 0
         self.rx = 0
         self.tx_errors = 0
+        self.last_error = ""
         self._lock_tx = threading.Lock()
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Send through the real bus; a socket error (the other end gone: python-can's
+        TCP interfaces raise OSError) becomes :class:`can.CanOperationError`."""
         with self._lock_tx:
             try:
                 self._bus.send(msg, timeout)
-            except can.CanError:
+            except can.CanError as exc:
                 self.tx_errors += 1
+                self.last_error = str(exc)
                 raise
+            except OSError as exc:
+                self.tx_errors += 1
+                self.last_error = f"{type(exc).__name__}: {exc}"
+                raise can.CanOperationError(self.last_error) from None
             self.tx += 1
 
     def _recv_internal(self, timeout):

@@ -59,7 +59,7 @@ from seat_sim.kernels import warm_up
 from seat_sim.model import FA
 from seat_sim.params import PARAM_UNITS, TABLE1
 
-from .bus import bus_kwargs, parse_bus_options
+from .bus import CountingBus, bus_kwargs, parse_bus_options
 from .cia402 import CW_FAULT_RESET, SW_DEADLINE, SW_HELD, State, next_state, statusword
 
 __all__ = ["DriveConfig", "Drive", "EDS_PATH", "parse_args", "main"]
@@ -168,6 +168,7 @@ class Drive:
         self.node.add_write_callback(self._on_write)
         self.node.add_read_callback(self._on_read)
         self.network = canopen.Network()
+        self.bus: CountingBus | None = None
 
     # ------------------------------------------------------------------ road
     def zeta(self, k: int) -> float:
@@ -183,8 +184,10 @@ class Drive:
     def connect(self) -> None:
         cfg = self.cfg
         self.network.listeners.append(_BusWatch(self._on_bus_error))
-        self.network.connect(**bus_kwargs(cfg.interface, cfg.channel, cfg.bitrate,
-                                          parse_bus_options(cfg.bus_options)))
+        self.bus = CountingBus(can.Bus(**bus_kwargs(cfg.interface, cfg.channel, cfg.bitrate,
+                                                    parse_bus_options(cfg.bus_options))))
+        self.network.bus = self.bus
+        self.network.connect()
         self.network.add_node(self.node)
         self.node.tpdo.read(from_od=True)
         self.node.rpdo.read(from_od=True)
@@ -379,6 +382,8 @@ class Drive:
             while self.running:
                 time.sleep(0.001)
                 self.check_heartbeat(time.monotonic())
+                if self.bus.tx_errors and not self.bus_error:   # its heartbeat cannot go out
+                    self._on_bus_error(can.CanOperationError(self.bus.last_error))
         finally:
             self.close()
         return 4 if self.bus_error else 0

@@ -56,6 +56,9 @@ class DriverPort(Protocol):
     def drive_complete(self) -> None:
         """The drive reached its length: the node ends."""
 
+    def fail(self, text: str) -> None:
+        """The bus is gone: the node ends with an error (``text``: one line)."""
+
 
 def applied_reason(active: bool, passive: bool, statusword: int) -> int:
     """The ``/seat/applied`` reason code of a step from the drive's statusword (bit 8 held,
@@ -99,6 +102,7 @@ class CanopenDriver:
         """Open the bus, check and configure the drive. Raises LinkError (one line)."""
         self.link = CanopenLink(self.cfg, self._on_sample, self.port.event)
         self.link.before_sync = self._before_sync
+        self.link.on_bus_lost = self._bus_lost
         try:
             self.link.open()
             self.ident = self.link.configure(self.ka_n)
@@ -215,6 +219,12 @@ class CanopenDriver:
             self.done = True
             port.event("INFO", f"drive complete: sample {k}")
             threading.Thread(target=port.drive_complete, daemon=True).start()
+
+    def _bus_lost(self, why: str) -> None:
+        if not self.done:
+            self.done = True
+            threading.Thread(target=self.port.fail, args=(f"drive {self.cfg.node_id}: {why}",),
+                             daemon=True).start()
 
     def _before_sync(self) -> None:
         """Lockstep (the link's SYNC thread): let the readers catch up now and then."""

@@ -148,6 +148,8 @@ class CanopenLink:
         self._sets = 0                # complete TPDO sets received (samples or not)
         self._free_run = False        # lockstep off while the drive is being disabled
         self._sample_due = 0          # lockstep: the set the last SYNC asks for
+        #: called once when the bus is gone (a send failed, the notifier failed)
+        self.on_bus_lost: Callable[[str], None] | None = None
         #: lockstep: called before each SYNC once the drive runs (the readers' flush)
         self.before_sync: Callable[[], None] | None = None
         self._k_hi = 0
@@ -195,7 +197,12 @@ class CanopenLink:
 
     def _on_bus_error(self, exc: Exception) -> None:
         self.c["bus_errors"] += 1
-        self._go_passive(f"bus lost: {type(exc).__name__}: {exc}")
+        first = self.c["bus_errors"] == 1
+        text = (str(exc).strip().splitlines() or [""])[0].strip()
+        why = f"bus lost: {type(exc).__name__}: {text}"
+        self._go_passive(why)
+        if first and self.on_bus_lost is not None:
+            self.on_bus_lost(why)
 
     # ------------------------------------------------------------------ bring-up
     def _sdo(self, what: str, fn):

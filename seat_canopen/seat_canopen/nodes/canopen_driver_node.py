@@ -83,6 +83,7 @@ class CanopenDriverNode(ManagedNode):
         self.applied_msg.header.frame_id = fid
         self.clock_msg = Clock()
         self.cmd_frame = 0
+        self.exit_code = 0
         self._running = True
         self._cmd_thread = threading.Thread(target=self._command_loop, name="canopen_cmd",
                                             daemon=True)
@@ -94,7 +95,9 @@ class CanopenDriverNode(ManagedNode):
 
     # ------------------------------------------------------------------ lifecycle
     def on_spin_start(self) -> None:
-        self.autostart()
+        if self.get_parameter("autostart").value and not self.autostart():
+            self.exit_code = 2            # started by hand on a drive it cannot bring up
+            mark_finished(self)
 
     def configure_node(self) -> None:
         try:
@@ -195,6 +198,12 @@ class CanopenDriverNode(ManagedNode):
         except Exception as exc:  # noqa: BLE001  (the drive may be gone: say it, end anyway)
             self.get_logger().warning(f"disable at the end of the drive: {exc}")
         flush_publishers(self._sample_pubs(), timeout_s=10.0)
+        self._publish_diagnostics()
+        mark_finished(self)
+
+    def fail(self, text: str) -> None:
+        self.get_logger().error(text)
+        self.exit_code = 1
         self._publish_diagnostics()
         mark_finished(self)
 
