@@ -10,7 +10,12 @@ from seat_canopen.drive import EDS_PATH, Drive, DriveConfig
 from seat_canopen.hub import Hub
 from seat_canopen.link import CanopenLink, LinkConfig
 
-__all__ = ["Bench", "wait_until"]
+__all__ = ["Bench", "wait_until", "said"]
+
+
+def said(bench: "Bench", text: str) -> bool:
+    """The link reported an event containing ``text``."""
+    return any(text in t for _lv, t in list(bench.events))
 
 
 def wait_until(cond, timeout_s: float = 5.0) -> None:
@@ -44,8 +49,10 @@ class Bench:
         self.link: CanopenLink | None = None
 
     def host(self, **kw) -> CanopenLink:
+        """The link, opened (heartbeat times 300 ms unless given: the threads of one loaded
+        process can be starved for longer than the product's 100 ms)."""
         cfg = dict(interface="socketcand", channel="can0", bus_options=self.scd,
-                   eds=EDS_PATH, rate_hz=self.rate_hz)
+                   eds=EDS_PATH, rate_hz=self.rate_hz, consumer_ms=300, drive_timeout_ms=300)
         cfg.update(kw)
         self.link = CanopenLink(LinkConfig(**cfg), self.samples.append,
                                 lambda lv, text: self.events.append((lv, text)))

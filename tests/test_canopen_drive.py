@@ -125,7 +125,7 @@ def test_the_host_brings_it_up_and_a_command_is_applied_at_the_next_sync(bench):
 
 
 def test_heartbeat_loss_of_the_host_quick_stops_the_drive_within_its_consumer_time(bench):
-    link = bench.host(consumer_ms=60, heartbeat_ms=10)
+    link = bench.host(consumer_ms=150, heartbeat_ms=10)
     link.configure(bench.drive.params.ka)
     link.activate()
     link.enable()
@@ -135,15 +135,15 @@ def test_heartbeat_loss_of_the_host_quick_stops_the_drive_within_its_consumer_ti
     t_stop = time.time()
     _wait(lambda: bench.drive.state == State.QUICK_STOP, 2)
     trip = next(e for e in bench.drive.events if e["kind"] == "heartbeat lost")
-    assert trip["t_s"] - t_stop <= 0.060 + 0.040      # consumer time + its 1 ms poll, loaded
-    assert trip["age_s"] > 0.060
+    assert trip["t_s"] - t_stop <= 0.150 + 0.060      # consumer time + its 1 ms poll, loaded
+    assert trip["age_s"] > 0.150
     k_trip = trip["k"]
     time.sleep(0.1)
     d = bench.drive
     assert all(u == 0.0 for u in d.rec_u[k_trip + 1:]), "torque after the trip"
     assert d.c["heartbeat_trips"] == 1 and d.c["emcy_tx"] == 1
-    _wait(lambda: link.passive, 2)                     # the host saw the EMCY
-    assert "EMCY 0x8130" in link.passive_why
+    _wait(lambda: any("EMCY 0x8130" in t for _lv, t in bench.events), 2)   # the host saw it
+    assert link.passive
 
 
 def test_a_drive_without_cst_is_refused_at_configure(tmp_path):

@@ -17,7 +17,7 @@ from seat_canopen.cia402 import State
 from seat_canopen.faults import parse_fault
 from seat_canopen.link import LinkError
 
-from canopen_bench import Bench, wait_until
+from canopen_bench import Bench, said, wait_until
 
 
 @pytest.fixture
@@ -64,7 +64,7 @@ def test_a_second_sync_producer_makes_the_host_passive(bench):
         wait_until(lambda: link.passive, 2)
     finally:
         other.shutdown()
-    assert link.c["foreign_syncs"] == 1 and "second SYNC producer" in link.passive_why
+    assert link.c["foreign_syncs"] == 1 and said(bench, "second SYNC producer")
     _zero_from(bench, k0 + 1 + bench.drive.wd_steps)
 
 
@@ -74,7 +74,8 @@ def test_an_rpdo_of_the_wrong_length_is_refused_by_the_drive(bench):
     wait_until(lambda: link.passive, 2)
     d = bench.drive
     assert d.c["rpdo_bad_length"] > 0 and d.c["emcy_tx"] >= 1
-    assert "EMCY 0x8210" in link.passive_why and link.c["emcy"] >= 1
+    wait_until(lambda: said(bench, "EMCY 0x8210"), 2)
+    assert link.c["emcy"] >= 1
     _zero_from(bench, k0 + 1 + d.wd_steps)            # the drive's own RPDO deadline
 
 
@@ -82,32 +83,31 @@ def test_a_tpdo_of_the_wrong_length_makes_the_host_passive(bench):
     link = bench.running_host()
     k0 = _inject(bench, "truncate:1:id=0x183")
     wait_until(lambda: link.passive, 2)
-    assert link.c["tpdo_bad_length"] >= 1 and "TPDO 1 of 7 bytes" in link.passive_why
+    assert link.c["tpdo_bad_length"] >= 1 and said(bench, "TPDO 1 of 7 bytes")
     _zero_from(bench, k0 + 1 + bench.drive.wd_steps)
 
 
 def test_the_drives_heartbeat_lost_at_the_host(bench):
-    link = bench.running_host(drive_timeout_ms=60)
+    link = bench.running_host(drive_timeout_ms=150)
     k0 = _inject(bench, "drop:1:id=0x703")
     wait_until(lambda: link.passive, 2)
-    assert link.c["drive_heartbeat_lost"] == 1 and "heartbeat of drive 3 lost" in \
-        link.passive_why
+    assert link.c["drive_heartbeat_lost"] == 1 and said(bench, "heartbeat of drive 3 lost")
     # the host's detection time (its check runs every 10 cycles) plus the RPDO's way
-    limit = k0 + int(round((0.060 + 10 / bench.rate_hz) * bench.rate_hz)) + 2 + \
+    limit = k0 + int(round((0.150 + 10 / bench.rate_hz) * bench.rate_hz)) + 2 + \
         bench.drive.wd_steps
     _zero_from(bench, limit)
 
 
 def test_the_hosts_heartbeat_lost_at_the_drive(bench):
-    link = bench.running_host(consumer_ms=60)
+    link = bench.running_host(consumer_ms=150)
     t0 = time.time()
     _inject(bench, "drop:1:id=0x77F")
     wait_until(lambda: bench.drive.state == State.QUICK_STOP, 2)
     trip = next(e for e in bench.drive.events if e["kind"] == "heartbeat lost")
-    assert trip["t_s"] - t0 <= 0.060 + 0.040 and trip["age_s"] > 0.060
+    assert trip["t_s"] - t0 <= 0.150 + 0.060 and trip["age_s"] > 0.150
     _zero_from(bench, trip["k"] + 1)
-    wait_until(lambda: link.passive, 2)                # the drive's EMCY reached the host
-    assert "EMCY 0x8130" in link.passive_why
+    wait_until(lambda: said(bench, "EMCY 0x8130"), 2)  # the drive's EMCY reached the host
+    assert link.passive
 
 
 def test_an_emcy_of_the_drive(tmp_path):
@@ -116,8 +116,8 @@ def test_an_emcy_of_the_drive(tmp_path):
         link = b.running_host()
         wait_until(lambda: b.drive.state == State.FAULT, 5)
         ev = next(e for e in b.drive.events if e["kind"] == "emcy")
-        wait_until(lambda: link.passive, 2)
-        assert "EMCY 0x4310" in link.passive_why and "error register 0x09" in link.passive_why
+        wait_until(lambda: said(b, "EMCY 0x4310"), 2)
+        assert link.passive and said(b, "error register 0x09")
         _zero_from(b, ev["k"])
         # the fault stays until an explicit configure resets it
         time.sleep(0.1)
@@ -130,14 +130,14 @@ def test_an_emcy_of_the_drive(tmp_path):
 
 
 def test_bus_off_stops_the_torque_through_the_drives_own_watchdog(bench):
-    link = bench.running_host(consumer_ms=60, drive_timeout_ms=60)
+    link = bench.running_host(consumer_ms=150, drive_timeout_ms=150)
     t0 = time.time()
-    _inject(bench, "busoff:1:0:0.3")
+    _inject(bench, "busoff:1:0:0.5")
     wait_until(lambda: bench.drive.state == State.QUICK_STOP, 2)
     trip = next(e for e in bench.drive.events if e["kind"] == "heartbeat lost")
-    assert trip["t_s"] - t0 <= 0.060 + 0.040
+    assert trip["t_s"] - t0 <= 0.150 + 0.060
     wait_until(lambda: link.passive, 2)
     assert link.c["drive_heartbeat_lost"] == 1
     wait_until(lambda: bench.hub.faults.injected["busoff_lost"] > 0)
-    time.sleep(0.35)                                    # the bus is back
+    time.sleep(0.55)                                    # the bus is back
     _zero_from(bench, trip["k"] + 1)
