@@ -12,7 +12,7 @@ node, CAN hub and emulated CiA 402 drive, each its own process).
 * the drive's own record (RUN/logs/drive.json) is /seat/applied, step by step;
 * --no-state with the Kalman estimator: no absolute position on the bus or in the bag, and
   the filter drives the seat as the offline filter does, to the rounding of the bus's
-  REAL32 accelerometers and 1 nm position increments.
+  REAL32 accelerometers and 100 nm position increments (0x2111).
 """
 from __future__ import annotations
 

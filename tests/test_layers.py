@@ -16,7 +16,7 @@ CORE = [
     "seat_common.csvtable", "seat_common.loop", "seat_sim.device",
     "seat_hardware.protocol", "seat_hardware.transport", "seat_hardware.emulator",
     "seat_canopen.bus", "seat_canopen.cia402", "seat_canopen.faults", "seat_canopen.hub",
-    "seat_canopen.drive", "seat_canopen.link", "seat_canopen.driver",
+    "seat_canopen.drive", "seat_canopen.link", "seat_canopen.driver", "seat_canopen.buslog",
     "seat_canopen.nodes.canopen_params", "seatstack.launch.canopen",
     "road_profile.iso8608", "road_profile.synthesis", "road_profile.timebase",
     "road_profile.csv_road",

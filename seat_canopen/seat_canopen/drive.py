@@ -8,8 +8,9 @@ port, or a real ``socketcan can0``). What it implements:
 * the CiA 402 power state machine (:mod:`.cia402`), cyclic synchronous torque only
   (0x6502 bit 9; writing any other mode to 0x6060 is refused with SDO abort 0x06090030);
 * the cycle, on SYNC (the host's clock): the RPDO received since the previous SYNC
-  (controlword 0x6040, target torque 0x6071 in per mille of the rated force 0x6076) is
-  actuated at the next SYNC, over which the plant steps once (``seat_sim.device.SeatDevice``:
+  (controlword 0x6040, target torque 0x6071 in per mille of the rated force 0x6076, and
+  0x2112, the sample it answers: the simulator's device rules then decide fresh, held or
+  passive exactly as the simulator does) is actuated at the next SYNC, over which the plant steps once (``seat_sim.device.SeatDevice``:
   the simulator's rules, exact-ZOH kernel and actuator lag of eq. 4); the synchronous TPDOs
   then carry the new sample. The plant starts (sample 0, at rest on the road) at the first
   SYNC in OPERATION ENABLED; after that it steps on every SYNC, with torque 0 whenever the
@@ -274,19 +275,23 @@ class Drive:
             if self.node.nmt.state != "OPERATIONAL":
                 return
             self.c["rpdo_rx"] += 1
-            if len(data) != 4:
+            if len(data) != 6:
                 self.c["rpdo_bad_length"] += 1
                 if self.c["rpdo_bad_length"] == 1 or self.c["rpdo_bad_length"] % 1000 == 0:
                     self.node.emcy.send(EMCY_PDO_LENGTH, 0x10)
                     self.c["emcy_tx"] += 1
                     self._event("emcy", f"0x{EMCY_PDO_LENGTH:04X}: RPDO of {len(data)} bytes")
                 return
-            cw, pm = struct.unpack("<Hh", data)
+            cw, pm, j16 = struct.unpack("<HhH", data)
             if cw != self.cw:
                 self._controlword(cw)
             self._last_pm = pm
             if self.started and self.state == State.ENABLED:
-                self.rules.offer(self.k, pm * self.pm_to_u, self.k)
+                k = self.k                  # the sample it answers, from its low 16 bits
+                j = (k & ~0xFFFF) | j16
+                if j > k:
+                    j -= 0x10000
+                self.rules.offer(j, pm * self.pm_to_u, k)
 
     def check_heartbeat(self, now: float) -> None:
         """The heartbeat consumer (called every millisecond and at each SYNC)."""

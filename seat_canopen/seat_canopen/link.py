@@ -10,7 +10,8 @@ statusword). This module orders them:
   FAULT (only here: an explicit configure); SDO writes of the mode (0x6060 = 10), the
   abort connection option (0x6007), the torque limit (0x6072), the heartbeat times (0x1016
   consumer of this host, 0x1017 producer) and the PDO mapping (RPDO 1: controlword,
-  target torque; TPDOs 1-3, and 4-11 with the emulator's plant state);
+  target torque, the sample answered (0x2112); TPDOs 1-3, and 4-11 with the emulator's
+  plant state);
 * :meth:`activate` -- NMT operational, the SYNC cycle, Shutdown and Switch on;
   :meth:`enable` -- Enable operation (the plant starts at the next SYNC);
 * :meth:`deactivate` -- zero torque, then Disable operation; :meth:`cleanup` -- NMT stop.
@@ -46,7 +47,7 @@ CST = 10
 CST_SUPPORTED = 1 << 9          # 0x6502 bit 9: cyclic synchronous torque
 SW_HELD, SW_DEADLINE = 0x0100, 0x4000
 #: the PDO mapping the host writes: RPDO 1 and TPDOs 1-7 (index, subindex, bits)
-RPDO_LAYOUT = ((0x6040, 0, 16), (0x6071, 0, 16))
+RPDO_LAYOUT = ((0x6040, 0, 16), (0x6071, 0, 16), (0x2112, 0, 16))
 TPDO_LAYOUT = (((0x6041, 0, 16), (0x6077, 0, 16), (0x6074, 0, 16), (0x2110, 0, 16)),
                ((0x6064, 0, 32), (0x606C, 0, 32)),
                ((0x2120, 0, 32), (0x2121, 0, 32))) + tuple(
@@ -273,8 +274,10 @@ class CanopenLink:
         self.started = self._free_run = False
         self.k = self.answered = -1
         self._cw, self._pm = node.rpdo_pointers[0x6040], node.rpdo_pointers[0x6071]
+        self._j = node.rpdo[1][0x2112]
         self._cw.raw = 0
         self._pm.raw = 0
+        self._j.raw = 0
         return ident
 
     def _map_pdos(self) -> None:
@@ -410,6 +413,7 @@ class CanopenLink:
             pm = 0
         with self._tx_lock:
             self._pm.raw = pm
+            self._j.raw = max(j, 0) & 0xFFFF
             self._cw_sent = self._cw.raw
             try:
                 self.node.rpdo[1].transmit()

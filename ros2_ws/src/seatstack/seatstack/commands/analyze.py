@@ -139,6 +139,7 @@ def run(args) -> int:
                       plant_diag=args.plant_diag, figures=not args.no_figures,
                       progress_for=prog.task)
     files = write_report(doc, out, html_report=not args.no_html)
+    files += _bus_logs(args.bags, out)
     for e in doc["bags"]:
         c = e["comfort"]
         live = "–" if c["aw_rms_monitor"] is None else f"{c['aw_rms_monitor']:.4f}"
@@ -155,6 +156,39 @@ def run(args) -> int:
     for f in files:
         print(f"wrote {f}")
     return 0
+
+
+def _bus_logs(bags: list[str], out: Path) -> list[Path]:
+    """``--plant canopen`` runs: their bus logs (RUN/bus.asc) read back into
+    ``out/bus.json``, one line each printed (seat_canopen.buslog)."""
+    found = [(b, Path(b) / "bus.asc") for b in bags if (Path(b) / "bus.asc").is_file()]
+    if not found:
+        return []
+    import json
+
+    from seat_analysis.extract import load_run
+    from seat_canopen.buslog import analyze_bus_log
+    rows = []
+    for bag, log in found:
+        try:
+            why = load_run(bag).applied_why
+        except BagError:
+            why = None
+        r = analyze_bus_log(log, applied_why=why)
+        r["bag"] = str(bag)
+        rows.append(r)
+        sy, lat = r["sync"], r["sync_to_rpdo"]
+        fresh = ("" if "applied_fresh" not in lat else
+                 f"; SYNC periods with an RPDO {lat['periods_with_rpdo']}, fresh steps in "
+                 f"/seat/applied {lat['applied_fresh']} of {lat['applied_steps']}")
+        print(f"{bag}: bus log {r['frames']} frames, load max {100 * r['load_max']['nominal']:.1f}"
+              f" % ({100 * r['load_max']['worst']:.1f} % with worst-case stuffing) at "
+              f"{r['bitrate'] / 1e6:g} Mbit/s; SYNC period {sy['period_ms_mean']:.3f} ms, "
+              f"jitter p99 {sy['jitter_ms_p99']:.3f} ms; SYNC-to-RPDO p50 "
+              f"{lat['p50_ms'] or 0:.3f} ms, p99 {lat['p99_ms'] or 0:.3f} ms{fresh}")
+    path = out / "bus.json"
+    path.write_text(json.dumps(rows, indent=1))
+    return [path]
 
 
 class _JobProgress:
