@@ -258,12 +258,14 @@ class CanopenLink:
                             "increment 0x2111 must be > 0")
         self._sdo("PDO mapping", self._map_pdos)
         node.setup_402_state_machine(read_pdos=False)
-        # every TPDO is checked here first; p402's own callbacks (the statusword) only see
-        # a TPDO of the right length (theirs would raise on a short one)
+        # every TPDO is checked here first; p402's own callback (the statusword) sees only
+        # TPDO 1, which holds it, and only of the right length (it would raise on a short
+        # one); on the others it would decode every mapped object for nothing, 1000 times
+        # a second
         for i in range(self._n_tpdo):
             m = node.tpdo[i + 1]
-            theirs = tuple(dict.fromkeys(cb for cb in m.callbacks
-                                         if not getattr(cb, "seat_link", False)))
+            theirs = () if i else tuple(dict.fromkeys(
+                cb for cb in m.callbacks if not getattr(cb, "seat_link", False)))
             m.callbacks.clear()
 
             def checked(m, i=i, theirs=theirs) -> None:

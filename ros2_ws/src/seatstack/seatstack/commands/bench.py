@@ -50,8 +50,27 @@ def add_parser(p) -> None:
                         "--results (docs/performance.md)")
     p.add_argument("--results", default=None, metavar="DIR",
                    help="--lockstep: where its JSON and Markdown go [benchmarks/results]")
+    p.add_argument("--plant", default="sim", choices=("sim", "canopen"),
+                   help="canopen: the 1 kHz loop over the CAN bus (CANopen driver, hub, "
+                        "emulated drive) beside the UDP driver in the same run, no baseline; "
+                        "written to --results (docs/performance.md) [sim]")
     p.add_argument("--quiet", action="store_true", help="no status display")
     p.add_argument("--domain-id", type=int, default=None)
+
+
+def _run_plants(args) -> int:
+    from seatstack.bench.plants import run_plants
+    res = run_plants(args.duration, args.rt, args.domain_id, args.results)
+    if args.json:
+        print(json.dumps(res))
+        return 0
+    cols = list(res["table"][0])
+    print(" | ".join(cols))
+    for row in res["table"]:
+        print(" | ".join("-" if row[c] is None else
+                         (f"{row[c]:.3f}" if isinstance(row[c], float) else str(row[c]))
+                         for c in cols))
+    return 0
 
 
 def _get(d: dict, path: str):
@@ -69,6 +88,11 @@ def run(args) -> int:
     if args.controller not in CONTROLLERS:
         raise SeatstackError(f"--controller must be one of {', '.join(CONTROLLERS)}, got "
                              f"{args.controller!r}")
+    if args.plant == "canopen":
+        if args.lockstep or args.live or args.compose or args.load:
+            raise SeatstackError("--plant canopen runs the two driver plants in real time: "
+                                 "without --lockstep, --live, --compose and --load")
+        return _run_plants(args)
     if args.lockstep:
         if args.live or args.compose:
             raise SeatstackError("--lockstep measures the drive as `seatstack run --lockstep` "
