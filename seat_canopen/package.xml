@@ -9,7 +9,6 @@
   <exec_depend>seat_common</exec_depend>
   <exec_depend>seat_sim</exec_depend>
   <exec_depend>road_profile</exec_depend>
-  <exec_depend>seat_hardware</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>

@@ -34,6 +34,9 @@ def built(tmp_path_factory):
     ("road_profile", "road_profile_node"),
     ("seat_hardware", "seat_driver_node"),
     ("seat_hardware", "seat_emulator"),
+    ("seat_canopen", "seat_canopen_driver"),
+    ("seat_canopen", "seat_canopen_drive"),
+    ("seat_canopen", "seat_can_hub"),
     ("seat_telemetry", "recorder"),
     ("seat_telemetry", "foxglove_bridge"),
 ])

@@ -26,6 +26,7 @@ PACKAGES = {
     "road_profile": ("road_profile", "road_profile/road_profile"),
     "seat_control": ("seat_control", "seat_control/seat_control"),
     "seat_hardware": ("seat_hardware", "seat_hardware/seat_hardware"),
+    "seat_canopen": ("seat_canopen", "seat_canopen/seat_canopen"),
     "seat_study": ("seat_study", "seat_study/seat_study"),
     "seat_analysis": ("seat_analysis", "seat_analysis/seat_analysis"),
     "seat_telemetry": ("seat_telemetry", "seat_telemetry/seat_telemetry"),
@@ -44,6 +45,7 @@ ROSDEP_KEY = {
     "rosbags": "python3-rosbags-pip", "foxglove": "python3-foxglove-sdk-pip",
     "websockets": "python3-websockets", "daqp": "python3-daqp-pip",
     "distributed": "python3-distributed-pip", "dask": "python3-dask-pip",
+    "can": "python3-can-pip", "canopen": "python3-canopen-pip",
 }
 ROS_MODULES = {"rclpy", "launch", "launch_ros", "ament_index_python", "rcl_interfaces",
                "builtin_interfaces", "rosgraph_msgs", "std_msgs", "sensor_msgs",

@@ -15,6 +15,7 @@
   <exec_depend>road_profile</exec_depend>
   <exec_depend>seat_control</exec_depend>
   <exec_depend>seat_hardware</exec_depend>
+  <exec_depend>seat_canopen</exec_depend>
   <exec_depend>seat_study</exec_depend>
   <exec_depend>seat_analysis</exec_depend>
   <exec_depend>seat_telemetry</exec_depend>
