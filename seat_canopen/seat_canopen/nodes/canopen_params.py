@@ -9,10 +9,12 @@ from seat_sim.params import TABLE1
 from ..drive import EDS_PATH
 from ..link import LinkConfig
 
-try:                                    # where it lives once it has no rclpy around it
+try:
     from seat_common.paramspec import LIFECYCLE_PARAMS
-except ImportError:                     # pragma: no cover
-    from seat_common.lifecycle import LIFECYCLE_PARAMS
+except ImportError:   # seat_common.lifecycle's, without the rclpy that module imports
+    LIFECYCLE_PARAMS = (ParamSpec(
+        "autostart", True, "configure and activate at start-up; false: wait for the "
+        "lifecycle transitions (seatstack lifecycle NODE configure|activate)"),)
 
 __all__ = ["CANOPEN_PARAMS", "link_config"]
 
