@@ -17,7 +17,20 @@ import can
 # waits for the rest, as it should: not worth a line per frame
 logging.getLogger("can.interfaces.socketcand.socketcand").setLevel(logging.ERROR)
 
-__all__ = ["parse_bus_options", "bus_kwargs", "CountingBus"]
+__all__ = ["parse_bus_options", "bus_kwargs", "CountingBus", "set_rt_priority"]
+
+
+def set_rt_priority(priority: int) -> str:
+    """SCHED_FIFO ``priority`` for the calling thread (and the threads it starts later);
+    returns "" or why it was not applied (one line). 0: nothing."""
+    import os
+    if priority <= 0:
+        return ""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+    except (OSError, ValueError) as exc:
+        return f"rt priority {priority} not applied ({exc}); normal scheduling"
+    return ""
 
 
 def _value(text: str):

@@ -60,7 +60,7 @@ from seat_sim.kernels import warm_up
 from seat_sim.model import FA
 from seat_sim.params import PARAM_UNITS, TABLE1
 
-from .bus import CountingBus, bus_kwargs, parse_bus_options
+from .bus import CountingBus, bus_kwargs, parse_bus_options, set_rt_priority
 from .cia402 import CW_FAULT_RESET, SW_DEADLINE, SW_HELD, State, next_state, statusword
 
 __all__ = ["DriveConfig", "Drive", "EDS_PATH", "parse_args", "main"]
@@ -95,6 +95,7 @@ class DriveConfig:
     state_block: bool = True
     fault_at_s: float = 0.0            # a drive fault (EMCY) at this device time, 0 = none
     record: str = ""
+    rt_priority: int = 0               # SCHED_FIFO priority of the drive's threads, 0 = off
 
 
 def _log(msg: str) -> None:
@@ -374,6 +375,9 @@ class Drive:
 
     # ------------------------------------------------------------------ run
     def run(self) -> int:
+        why = set_rt_priority(self.cfg.rt_priority)      # before the bus threads start
+        if why:
+            _log(why)
         warm_up()
         self.zeta(0)
         self.device.start(self.zeta(0))
@@ -472,6 +476,8 @@ def parse_args(argv: list[str] | None = None) -> DriveConfig:
     a("--fault-at-s", type=float, default=d.fault_at_s,
       help="raise a drive fault (EMCY 0x4310) at this device time, s [0: never]")
     a("--record", default=d.record, help="write the drive's record to this JSON file")
+    a("--rt-priority", type=int, default=d.rt_priority,
+      help="SCHED_FIFO priority of the drive (a drive is its own real-time device), 0 = off")
     ns = p.parse_args(argv)
     v = vars(ns)
     v["plant"] = dict(v["plant"])

@@ -34,6 +34,7 @@ import time
 
 import can
 
+from .bus import set_rt_priority
 from .faults import FaultInjector, FaultSpec, parse_fault
 
 __all__ = ["Hub", "parse_slcan", "format_slcan", "main"]
@@ -435,7 +436,13 @@ def main(argv: list[str] | None = None) -> int:
                    "repeatable)")
     p.add_argument("--fault-seed", type=int, default=0)
     p.add_argument("--summary", default="", help="write the final counters to this JSON file")
+    p.add_argument("--rt-priority", type=int, default=0,
+                   help="SCHED_FIFO priority (the wire does not wait for the scheduler), "
+                        "0 = off")
     a = p.parse_args(argv)
+    why = set_rt_priority(a.rt_priority)
+    if why:
+        print(f"can hub: {why}", flush=True)
     try:
         hub = Hub(a.host, a.port, a.control_port, a.log, tuple(a.faults), a.fault_seed,
                   a.socketcand_port)

@@ -22,9 +22,9 @@ from seat_common.interfaces import (CLOCK_QOS, CMD_NOTICE_PASSIVE, CONTROL_SUB, 
                                     LOCKSTEP_SUB, RECORDED_PUB, STATE_JOINTS, TOPICS)
 from seat_common.lifecycle import ManagedNode
 from seat_common.messages import TYRE_FRAME, imu_message
-from seat_common.node import (ERROR, OK, WARN, Diagnostics, StartupError, apply_rt_settings,
-                              declare_params, flush_publishers, mark_finished, qos_profile,
-                              run_node)
+from seat_common.node import (ERROR, OK, WARN, Diagnostics, StartupError, apply_rt_params,
+                              apply_rt_settings, declare_params, flush_publishers,
+                              mark_finished, qos_profile, run_node)
 from seat_common.polling import PolledSubscription, SubscriptionWaiter
 
 from ..driver import CanopenDriver, LinkError
@@ -110,6 +110,21 @@ class CanopenDriverNode(ManagedNode):
             self.drv.activate()
         except LinkError as exc:
             raise StartupError(f"seat_canopen: {exc}") from None
+        self._realtime()
+
+    def _realtime(self) -> None:
+        """The real-time profile (RT_PARAMS) on the bus path: the bus's receive thread (it
+        publishes each sample), the SYNC thread and the heartbeat task."""
+        cfg = self.cfg
+        if not cfg["rt_priority"]:
+            return
+        done = apply_rt_params(self, cfg, None, process=True, thread=False)
+        for t in threading.enumerate():
+            if t.name.startswith(("Notifier for bus", "canopen_sync", "Cyclic send task")):
+                done += apply_rt_settings(self, cfg["rt_priority"], -1, False, t.native_id)
+        if done:
+            self.get_logger().info("real-time settings (bus path): " + ", ".join(
+                dict.fromkeys(done)))
 
     def deactivate_node(self) -> None:
         self.drv.deactivate()

@@ -245,7 +245,7 @@ def _start_canopen(launcher: ProcessLauncher, opt: RunOptions, params: dict,
                    run_dir: Path) -> None:
     """Start the CAN hub and the emulated drive (no ROS); point the driver at the hub."""
     from seatstack.launch.canopen import drive_args, hub_args
-    hub = _start_aux(launcher, "can_hub", hub_args(run_dir))
+    hub = _start_aux(launcher, "can_hub", hub_args(run_dir, params))
     port = int(_await_log(hub, r"socketcand tcp [\d.]+:(\d+)", 60.0,
                           lambda: f"CAN hub exited: {hub.last_error()}",
                           f"the CAN hub did not listen within 60 s; see {hub.log_path}"))

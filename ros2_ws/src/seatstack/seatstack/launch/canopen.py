@@ -21,10 +21,17 @@ BUS_LOG = "bus.asc"
 DRIVE_RECORD = "drive.json"
 
 
-def hub_args(run_dir: Path) -> list[str]:
+def _rt(params: dict) -> list[str]:
+    """With the real-time profile, the hub and the drive run at the driver's priority (they
+    stand in for the wire and the drive's own controller, which wait for no scheduler)."""
+    rt = params.get("seat_canopen", {}).get("ros__parameters", {}).get("rt_priority", 0)
+    return ["--rt-priority", str(int(rt))] if rt else []
+
+
+def hub_args(run_dir: Path, params: dict | None = None) -> list[str]:
     """Command line of the hub, logging every frame to ``run_dir/bus.asc``."""
     return [sys.executable, "-m", "seat_canopen.hub", "--log", str(run_dir / BUS_LOG),
-            "--summary", str(run_dir / "logs" / "hub_summary.json")]
+            "--summary", str(run_dir / "logs" / "hub_summary.json"), *_rt(params or {})]
 
 
 def drive_args(opt, params: dict, socketcand_port: int, run_dir: Path) -> list[str]:
@@ -51,4 +58,4 @@ def drive_args(opt, params: dict, socketcand_port: int, run_dir: Path) -> list[s
             args += ["--plant", f"{k}={v}"]
     if not drv.get("state_block", True):
         args += ["--no-state"]
-    return args
+    return args + _rt(params)
