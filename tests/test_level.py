@@ -145,3 +145,19 @@ def test_a_drive_starting_on_a_hill_starts_at_rest():
     b = run_scenario(sc, z + 5.0)
     np.testing.assert_allclose(b.trajectory.u, a.trajectory.u, rtol=0, atol=1e-9)
     assert np.array_equal(b.trajectory.x[0], equilibrium_state(z[0] + 5.0))
+
+
+def test_warming_up_the_filter_leaves_its_level_and_estimate_untouched():
+    """warm_up compiles on scratch copies: a filter warmed up answers a measurement exactly
+    as one that was not (the level reference still starts at the first estimate)."""
+    from seat_control.controllers import make_controller
+    from seat_control.estimation import design_kalman, seat_kit
+    from seat_control.kalman import SteadyStateKalman
+    from seat_sim.params import BusSeatParams
+    law = make_controller("lqr")
+    kd = design_kalman(BusSeatParams(), seat_kit(False), speed_kmh=80.0, dt_s=1e-3)
+    warm, cold = SteadyStateKalman(kd, law), SteadyStateKalman(kd, law)
+    warm.warm_up()
+    np.testing.assert_array_equal(warm.level_s, cold.level_s)
+    y = np.array([0.3, 0.004, -0.2])
+    assert [warm.step(y) for _ in range(5)] == [cold.step(y) for _ in range(5)]

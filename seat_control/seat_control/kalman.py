@@ -229,7 +229,8 @@ class SteadyStateKalman:
                       self._taper)
         kf_update(self.C, self.M, xp, y, xf)
         kf_predict(self.A, self.B, xf, 0.0, xp)
-        self.command()
+        level_feedback(self._K, self.level_Af, self.level_Bf, self.level_s.copy(), xf,
+                       self._xc.copy(), self._limit, self._taper)   # not the live level
 
 
 class MeasurementMatcher:
