@@ -25,8 +25,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E
 from road_profile.nodes.road_node import ChunkEncoder  # noqa: E402
 from road_profile.synthesis import RoadSpec, SyntheticRoad  # noqa: E402
 from road_profile.timebase import road_time_series  # noqa: E402
-from seat_control.nodes.comfort_monitor_node import (ImuBatchDecoder,  # noqa: E402
-                                                     check_imu_batch)
+from seat_control.comfort.monitor import ImuBatchDecoder, check_imu_batch  # noqa: E402
 
 DT_NS = 1_000_000
 

@@ -19,6 +19,7 @@ CORE = [
     "road_profile.csv_road",
     "seat_control.lqr", "seat_control.controllers", "seat_control.closed_loop",
     "seat_control.comfort", "seat_control.comfort.shock", "seat_control.level",
+    "seat_control.comfort.monitor",
 ]
 #: The offline packages (a laptop without ROS installs them): every module of them.
 OFFLINE_PACKAGES = ("seat_study", "seat_analysis")
