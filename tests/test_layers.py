@@ -19,7 +19,7 @@ CORE = [
     "road_profile.csv_road",
     "seat_control.lqr", "seat_control.controllers", "seat_control.closed_loop",
     "seat_control.comfort", "seat_control.comfort.shock", "seat_control.level",
-    "seat_control.comfort.monitor",
+    "seat_control.comfort.monitor", "seat_telemetry.batching", "seat_telemetry.discovery",
 ]
 #: The offline packages (a laptop without ROS installs them): every module of them.
 OFFLINE_PACKAGES = ("seat_study", "seat_analysis")

@@ -6,32 +6,21 @@ Run it as a process::
         -p topics:="['/seat/imu', '/seat/state:sensor_msgs/msg/JointState']"
     python -m seat_telemetry.nodes.recorder_node --ros-args -p bag_dir:=... -p topics:="[...]"
 
-Parameters (all read-only for the life of the bag), declared from
-:data:`seat_telemetry.nodes.recorder_params.RECORDER_PARAMS`, the specs the launcher validates
-params files with, and checked by its ``check_params`` as the launcher does:
-
-- ``bag_dir`` (string): bag directory to create; it must not exist or be empty. Empty:
-  ``bags/rosbag2_YYYY_MM_DD-HH_MM_SS``.
-- ``topics`` (string array): ``/name`` (type taken from the graph) or ``/name:pkg/msg/Type``
-  (type checked against the graph). ``['*']`` (the default) or ``[]``: every topic that has
-  a publisher, as ``ros2 bag record -a``.
-- ``max_bag_size`` (integer, bytes): split files at this size; 0 = never, else >= 1024.
-- ``max_bag_duration`` (seconds, >= 0): split files after this much data; 0 = never.
-- ``chunk_duration`` (seconds, >= 0.001): the longest span of data held in memory, so the
-  most a SIGKILL can lose (default 0.5 s).
-
-An integer is accepted for the two durations (``-p max_bag_duration:=60``). A bad value:
-one ``ERROR:`` line naming the parameter, exit code 2, nothing created (``run_node``).
+Parameters (read-only for the life of the bag): :data:`.recorder_params.RECORDER_PARAMS`
+(``bag_dir``, ``topics``, ``max_bag_size``, ``max_bag_duration``, ``chunk_duration``,
+``storage_preset_profile``), the specs the launcher validates params files with, checked by
+its ``check_params`` as the launcher does. A bad value: one ``ERROR:`` line naming the
+parameter, exit code 2, nothing created (``run_node``).
 
 Design: a topic is subscribed when its first publisher appears (the graph is polled every
 0.1 s), with the QoS rosbag2 would request (reliable only if every publisher offers reliable,
 transient_local only if all offer it; KEEP_LAST 10000). Subscriptions are ``raw=True`` and
-hidden from the executor: one bag thread wakes every ``_TAKE_PERIOD_S`` (20 ms), takes
-every pending message (CDR bytes and the middleware's timestamps) of every subscription and
-writes them to the bag, topic by topic in batches (:meth:`BagWriter.write_many`), and fsyncs
-each chunk. No executor timer, no hand-over between threads per message: the executor thread
-only discovers topics and publishes diagnostics. ``log_time`` is the middleware's receive
-timestamp, ``publish_time`` the publisher's source timestamp (both system clock, integer ns).
+hidden from the executor: the bag thread (:class:`seat_telemetry.batching.BagPump`, no ROS)
+takes every pending message of every subscription every 20 ms through
+:func:`take_raw_batch` and writes them in batches; the :class:`BagWriter` splits the files
+and fsyncs each chunk. The executor thread only discovers topics and publishes diagnostics.
+``log_time`` is the middleware's receive timestamp, ``publish_time`` the publisher's source
+timestamp (both system clock, integer ns).
 
 Run by ``seat_common.node.run_node`` like every node, or with others in one process by
 ``run_nodes`` (``seatstack.nodes.composed``, ``seatstack.nodes.ancillary``). SIGINT/SIGTERM
@@ -41,20 +30,15 @@ A failed write (disk full) sets ``finished``: the bag is closed, exit code 1.
 """
 from __future__ import annotations
 
-import collections
-import importlib
 import os
 import sys
-import threading
 import time
-from dataclasses import dataclass, field
 from typing import Any
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from seat_common.bag import BagWriter
-from seat_common.bag.msgdefs import normalize_type_name
 from seat_common.bag.qos import QosProfile as OfferedQos
 from seat_common.bag.qos import adapt_request_to_offers
 from seat_common.node import (ERROR, OK, WARN, Diagnostics, StartupError, apply_rt_params,
@@ -62,6 +46,9 @@ from seat_common.node import (ERROR, OK, WARN, Diagnostics, StartupError, apply_
 from seat_common.paramspec import ParamSpecError
 from seat_common.polling import hide_from_executor
 from seat_common.errors import BagError
+from seat_telemetry.batching import BagPump, recorder_report, wait_until_quiet
+from seat_telemetry.discovery import (choose_type, message_class, other_publishers,
+                                      pending_requests)
 from seat_telemetry.errors import TelemetryError
 
 from .recorder_params import RECORDER_PARAMS, TopicRequest, check_params, parse_topics
@@ -72,13 +59,9 @@ __all__ = ["RecorderNode", "RECORDER_PARAMS", "TopicRequest", "parse_topics", "t
 #: History depth of every recording subscription (messages buffered by DDS per topic): about
 #: 10 s of a 1 kHz topic, to ride out a stall of the recorder (disk, scheduling).
 QUEUE_DEPTH = 10000
-#: Period of the bag thread [s]: it takes every pending message of every topic, then
-#: sleeps. 20 ms is ~20 messages per 1 kHz topic per batch; the DDS queues hold 10 s.
-_TAKE_PERIOD_S = 0.02
-#: Most messages one batch takes from one subscription before moving on.
-_DRAIN_LIMIT = 20000
 _DISCOVERY_PERIOD_S = 0.1
 _DIAGNOSTICS_PERIOD_S = 1.0
+_LEVELS = {"OK": OK, "WARN": WARN, "ERROR": ERROR}
 
 
 def take_raw(subscription: Any) -> tuple[bytes, dict[str, Any]] | None:
@@ -122,131 +105,6 @@ def offered_qos(profile: Any) -> OfferedQos:
     return OfferedQos.from_qos(profile)
 
 
-@dataclass(frozen=True)
-class _AddTopic:
-    index: int
-    name: str
-    type_name: str
-    offers: tuple[OfferedQos, ...]
-    type_hash: str
-    subscription: Any = None
-
-
-@dataclass
-class _Stats:
-    written: list[int] = field(default_factory=list)
-    #: per topic, messages already synced to disk (see BagWriter.durable_counts)
-    on_disk: list[int] = field(default_factory=list)
-    gaps: list[int] = field(default_factory=list)
-    payload_bytes: int = 0
-    write_errors: int = 0
-    error: str = ""
-
-
-class _BagThread(threading.Thread):
-    """Takes every pending message of every subscription and writes it; owns the BagWriter.
-
-    New topics come through ``registrations`` (from the executor thread): each is added to
-    the bag before any of its messages is taken. ``stop_when_empty``: take what is left,
-    close the bag, end.
-    """
-
-    def __init__(self, bag: BagWriter, registrations: collections.deque, stats: _Stats,
-                 single_publisher: list[bool]) -> None:
-        super().__init__(name="recorder-bag-writer", daemon=True)
-        self.bag = bag
-        self.registrations = registrations
-        self.stats = stats
-        self.single_publisher = single_publisher
-        self.stop_when_empty = threading.Event()
-        self.failed = threading.Event()
-        self.received = 0                 # messages taken (read by the executor thread)
-        self._subs: list[Any] = []
-        self._last_seq: list[int] = []
-
-    def run(self) -> None:
-        bag = self.bag
-        try:
-            while True:
-                last_round = self.stop_when_empty.is_set()
-                t0 = time.monotonic()
-                self._register()
-                self._take_all()
-                if last_round:                 # what was pending when asked to stop: all of
-                    while self._take_all():    # it (a batch is _DRAIN_LIMIT per topic)
-                        pass
-                    break
-                if bag.flush_due():
-                    self.stats.on_disk = bag.durable_counts()
-                self.stop_when_empty.wait(max(0.0, _TAKE_PERIOD_S - (time.monotonic() - t0)))
-        except (OSError, BagError) as exc:
-            self.stats.write_errors += 1
-            self.stats.error = str(exc)
-            self.failed.set()
-        except Exception as exc:  # noqa: BLE001  (an rclpy take error): stop, say why
-            self.stats.error = f"{type(exc).__name__}: {exc}"
-            self.failed.set()
-        finally:
-            try:
-                bag.close()
-            except (OSError, BagError) as exc:
-                self.stats.error = self.stats.error or str(exc)
-                self.failed.set()
-
-    def _register(self) -> None:
-        while self.registrations:
-            item = self.registrations.popleft()
-            topic_id = self.bag.add_topic(item.name, item.type_name, offered_qos=item.offers,
-                                          type_hash=item.type_hash or None)
-            assert topic_id == item.index
-            self.stats.written.append(0)
-            self.stats.gaps.append(0)
-            self._last_seq.append(0)
-            self._subs.append(item.subscription)
-
-    def _take_all(self) -> int:
-        """One batch per topic: take, write, count. Returns the messages taken."""
-        stats, bag = self.stats, self.bag
-        total = 0
-        for index, sub in enumerate(self._subs):
-            datas: list[bytes] = []
-            recv: list[int] = []
-            src: list[int] = []
-            seqs: list[int] = []
-            n = take_raw_batch(sub, _DRAIN_LIMIT, datas, recv, src, seqs)
-            if not n:
-                continue
-            if 0 in recv:                     # the middleware gave no receive time
-                now = time.time_ns()
-                recv = [r or now for r in recv]
-            bag.write_many(index, datas, recv, src, seqs)
-            total += n
-            stats.written[index] += n
-            stats.payload_bytes += sum(map(len, datas))
-            self._count_gaps(index, seqs)
-        if total:
-            stats.on_disk = bag.durable_counts()
-        self.received += total
-        return total
-
-    def _count_gaps(self, index: int, seqs: list[int]) -> None:
-        """Sequence numbers skipped by the topic's single publisher (a restarted publisher,
-        whose numbers start again, counts none)."""
-        last = self._last_seq[index]
-        if seqs[0] == last + 1 and seqs[-1] - seqs[0] == len(seqs) - 1:
-            self._last_seq[index] = seqs[-1]  # the usual batch: consecutive
-            return
-        gaps = 0
-        for seq in seqs:
-            if seq:
-                if last and seq > last + 1:
-                    gaps += seq - last - 1
-                last = seq
-        self._last_seq[index] = last
-        if gaps and self.single_publisher[index]:
-            self.stats.gaps[index] += gaps
-
-
 def _default_bag_dir() -> str:
     return os.path.join("bags", time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S"))
 
@@ -286,16 +144,12 @@ class RecorderNode(Node):
             raise StartupError(f"{self.get_name()}: {exc}") from None
         self.exit_code = 0
 
-        self._registrations: collections.deque = collections.deque()
         self._closed: int | None = None          # exit code once closed
-        self._stats = _Stats()
-        self._single_publisher: list[bool] = []
         self._subs: list[Any] = []
         self._names: list[str] = []
         self._warned: set[str] = set()
-        self._thread = _BagThread(self.bag, self._registrations, self._stats,
-                                  self._single_publisher)
-        self._thread.start()
+        self._pump = BagPump(self.bag, take_raw_batch)   # the bag thread
+        self._pump.start()
         self.diag = Diagnostics(self)
         self._discovery = self.create_timer(_DISCOVERY_PERIOD_S, self._discover)
         self._diag_timer = self.create_timer(_DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
@@ -310,25 +164,17 @@ class RecorderNode(Node):
         self._discover()
 
     # -- discovery (executor thread) ------------------------------------------------------
-    def _wanted(self) -> list[TopicRequest]:
-        if not self._record_all:
-            return [r for r in self._requests if r.name not in self._names]
-        hidden = ("/_", )
-        return [TopicRequest(name) for name, _ in self.get_topic_names_and_types()
-                if name not in self._names and not any(h in name for h in hidden)]
-
     def _discover(self) -> None:
-        for request in self._wanted():
-            infos = [i for i in self.get_publishers_info_by_topic(request.name)
-                     if not (i.node_name == self.get_name()
-                             and i.node_namespace == self.get_namespace())]
+        graph = ([] if not self._record_all else
+                 [name for name, _ in self.get_topic_names_and_types()])
+        for request in pending_requests(self._requests, self._names, graph):
+            infos = other_publishers(self.get_publishers_info_by_topic(request.name),
+                                     self.get_name(), self.get_namespace())
             if not infos:
                 continue
-            types = sorted({i.topic_type for i in infos})
-            type_name = request.type_name or (types[0] if len(types) == 1 else None)
-            if type_name is None or type_name not in types:
-                self._warn_once(request.name, f"not recording {request.name}: publishers offer "
-                                f"{', '.join(types)}, expected {request.type_name or 'one type'}")
+            type_name, why = choose_type(request.type_name, (i.topic_type for i in infos))
+            if type_name is None:
+                self._warn_once(request.name, f"not recording {request.name}: {why}")
                 continue
             try:
                 msg_class = message_class(type_name)
@@ -339,15 +185,14 @@ class RecorderNode(Node):
             offers = tuple(offered_qos(i.qos_profile) for i in matching)
             self._subscribe(request.name, type_name, msg_class, offers,
                             str(matching[0].topic_type_hash))
-        for index, sub in enumerate(self._subs):
-            self._single_publisher[index] = sub.get_publisher_count() == 1
+        self._refresh_publisher_counts()
         if not self._record_all and len(self._names) == len(self._requests):
             self._discovery.cancel()
             self._discovery = self.create_timer(1.0, self._refresh_publisher_counts)
 
     def _refresh_publisher_counts(self) -> None:
         for index, sub in enumerate(self._subs):
-            self._single_publisher[index] = sub.get_publisher_count() == 1
+            self._pump.single_publisher[index] = sub.get_publisher_count() == 1
 
     def _warn_once(self, key: str, text: str) -> None:
         if key not in self._warned:
@@ -363,16 +208,12 @@ class RecorderNode(Node):
                          else ReliabilityPolicy.BEST_EFFORT),
             durability=(DurabilityPolicy.TRANSIENT_LOCAL if durability == "transient_local"
                         else DurabilityPolicy.VOLATILE))
-        index = len(self._subs)
-        if not type_hash.startswith("RIHS01_"):
-            type_hash = ""
-        self._single_publisher.append(len(offers) == 1)
-        # Polled by the bag thread, not called back (see _BagThread): it takes everything
-        # waiting on every subscription in one go, so the cost is per batch, not per message.
+        # Polled by the bag thread, not called back (BagPump): it takes everything waiting
+        # on every subscription in one go, so the cost is per batch, not per message.
         sub = self.create_subscription(msg_class, name, lambda *_a: None, qos, raw=True)
         hide_from_executor(self, sub)
         # the bag thread adds the topic to the bag before it takes any of its messages
-        self._registrations.append(_AddTopic(index, name, type_name, offers, type_hash, sub))
+        self._pump.add_topic(name, type_name, offers, type_hash, sub)
         self._subs.append(sub)
         self._names.append(name)
         self.get_logger().info(f"recording {name} ({type_name}, {reliability}, {durability})")
@@ -380,36 +221,21 @@ class RecorderNode(Node):
     @property
     def received(self) -> int:
         """Messages taken from the middleware so far."""
-        return self._thread.received
+        return self._pump.received
 
     # -- diagnostics ----------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
-        stats = self._stats
-        written = list(stats.written)
-        on_disk = list(stats.on_disk)
-        gaps = list(stats.gaps)
-        drops = sum(gaps) + stats.write_errors
-        if stats.error:
-            level, message = ERROR, f"write failed: {stats.error}"
-        elif drops:
-            level, message = WARN, f"{drops} messages dropped"
-        else:
-            level, message = OK, f"recording {len(written)} topics"
-        values: dict[str, object] = {
-            "messages_written": sum(written), "bytes_written": stats.payload_bytes,
-            "drops": drops, "topics_pending": len(self._registrations),
-            "files": len(self.bag.files)}
-        for index, name in enumerate(self._names[:len(written)]):
-            values[f"{name} messages"] = written[index]
-            values[f"{name} on disk"] = on_disk[index] if index < len(on_disk) else 0
-            values[f"{name} drops"] = gaps[index]
-        self.diag.publish(level, message, values, name=f"recorder: {self.bag.bag_dir}")
+        r = recorder_report(self._pump.stats, self._names,
+                            topics_pending=len(self._pump.registrations),
+                            files=len(self.bag.files))
+        self.diag.publish(_LEVELS[r.level], r.message, r.values,
+                          name=f"recorder: {self.bag.bag_dir}")
 
     # -- shutdown -------------------------------------------------------------------------
     @property
     def failed(self) -> bool:
         """True once writing failed (disk full, I/O error); the bag was closed."""
-        return self._thread.failed.is_set()
+        return self._pump.failed.is_set()
 
     @property
     def finished(self) -> bool:
@@ -420,14 +246,8 @@ class RecorderNode(Node):
         """Wait until the bag thread took no message for ``quiet_s`` (at most ``limit_s``),
         so nothing already delivered to the DDS readers is left behind when the bag closes.
         (The bag thread takes the messages itself: no spinning is needed.)"""
-        deadline = time.monotonic() + limit_s
-        last, quiet_since = self.received, time.monotonic()
-        while time.monotonic() < deadline and not self.failed:
-            time.sleep(0.02)
-            if self.received != last:
-                last, quiet_since = self.received, time.monotonic()
-            elif time.monotonic() - quiet_since >= quiet_s:
-                break
+        wait_until_quiet(lambda: self.received, lambda: self.failed, quiet_s=quiet_s,
+                         limit_s=limit_s)
 
     def on_exit(self) -> None:
         """``run_nodes``, after SIGINT/SIGTERM, the end of another node's work or a failed
@@ -444,14 +264,13 @@ class RecorderNode(Node):
             return self._closed
         for timer in (self._discovery, self._diag_timer):
             timer.cancel()
-        self._thread.stop_when_empty.set()     # takes what is left, then closes the bag
-        self._thread.join()
+        self._pump.finish()                    # takes what is left, then closes the bag
         for sub in self._subs:
             sub.destroy()            # hidden from the node's list (seat_common.polling)
         self._subs = []
         summary = self.bag.summary()
-        if self._stats.error:
-            self.get_logger().error(f"recording failed: {self._stats.error}")
+        if self._pump.stats.error:
+            self.get_logger().error(f"recording failed: {self._pump.stats.error}")
             self._closed = 1
             self.exit_code = 1
             return 1
@@ -460,16 +279,6 @@ class RecorderNode(Node):
             f"{len(summary.files)} file(s)")
         self._closed = 0
         return 0
-
-
-def message_class(type_name: str) -> type:
-    """The Python class of ``pkg/msg/Type``; TelemetryError naming the package if missing."""
-    pkg, ns, name = normalize_type_name(type_name).split("/")
-    try:
-        return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
-    except (ImportError, AttributeError):
-        raise TelemetryError(f"message type {type_name} is not installed for Python (no "
-                          f"{pkg}.{ns}.{name}); install the {pkg} package") from None
 
 
 def main(args: list[str] | None = None) -> int:
