@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from seat_control.controllers import CONTROLLERS, make_controller
+from seat_control.controllers import CONTROLLERS, LEVEL_CORNER_OWN, level_for, make_controller
 from seat_control.errors import DesignError
 from seat_control.level import DEFAULT_LEVEL_CORNER_HZ, LEVEL_DAMPING, LevelReference
 from seat_control.level import level_relative, level_state
@@ -82,6 +82,23 @@ def test_a_bad_state_does_not_reach_the_level():
 def test_bad_corner_is_refused(corner):
     with pytest.raises(DesignError, match=r"level_corner_hz must be a number in \[0, 1\] Hz"):
         LevelReference(corner)
+
+
+def test_each_controller_has_its_own_corner_by_default():
+    """None and -1 (the node's default) give a law its own corner: 0.15 Hz, the PID's lower
+    (its level cost, docs/controllers.md); the paper's law and the passive seat none; an
+    explicit corner wins; a negative corner other than -1 is refused."""
+    for name in CONTROLLERS:
+        own = level_for(name).corner_hz
+        assert level_for(name, LEVEL_CORNER_OWN).corner_hz == own
+        if name in ("lqr-paper", "passive"):
+            assert own == 0.0 and level_for(name, 0.3).corner_hz == 0.0
+        else:
+            assert own == (0.135 if name == "pid" else DEFAULT_LEVEL_CORNER_HZ)
+            assert level_for(name, 0.3).corner_hz == 0.3
+    assert make_controller("pid").level.corner_hz == 0.135
+    with pytest.raises(DesignError, match="level_corner_hz"):
+        level_for("pid", -0.5)
 
 
 @pytest.mark.parametrize("name", CONTROLLERS)

@@ -56,7 +56,8 @@ from scipy import optimize, signal
 from seat_control.closed_loop import simulate
 from seat_control.comfort.metrics import evaluate
 from seat_control.comfort.weighting import design_wk
-from seat_control.controllers import make_controller
+from seat_control.controllers import level_for, make_controller
+from seat_control.level import DEFAULT_LEVEL_CORNER_HZ
 from seat_control.pid import (DEFAULT_DERIV_FILTER_S, DEFAULT_GAINS, PidGains, make_pid,
                               simulate_pid)
 from seat_sim.discrete import discretize
@@ -189,7 +190,8 @@ def tune(args, drives: Drives, loops: LoopMargins) -> PidGains:
     def objective(theta):
         g = gains_of(theta)
         mg = loops.margins(g)
-        j = 1e6 if not mg["rho"] < 1.0 else cost(drives.run(make_pid(TABLE1, g)), mg, args)
+        j = 1e6 if not mg["rho"] < 1.0 else cost(drives.run(make_pid(TABLE1, g, level=args.level)),
+                                                      mg, args)
         n_eval[0] += 1
         if j < best[0]:
             best[:] = [j, np.array(theta, dtype=float)]
@@ -205,12 +207,18 @@ def tune(args, drives: Drives, loops: LoopMargins) -> PidGains:
               f"best J {best[0]:.5f}  Kp {g.kp_n_s_per_m:7.1f} Ki {g.ki_n_per_m:8.1f} "
               f"Kd {g.kd_kg:7.2f} leak {g.leak_s:5.3f}  conv {convergence:.3f}", flush=True)
 
-    print(f"differential evolution: popsize {args.popsize} x {len(BOUNDS)} parameters, "
-          f"maxiter {args.maxiter}, seed {args.de_seed}", flush=True)
-    de = optimize.differential_evolution(
-        objective, BOUNDS, seed=args.de_seed, popsize=args.popsize, maxiter=args.maxiter,
-        tol=1e-4, polish=False, init="sobol", callback=progress)
-    print(f"DE: J {de.fun:.5f} after {de.nfev} evaluations ({de.message})", flush=True)
+    if args.polish_only:
+        x0 = np.array([DEFAULT_GAINS.kp_n_s_per_m, DEFAULT_GAINS.ki_n_per_m,
+                       DEFAULT_GAINS.kd_kg, DEFAULT_GAINS.leak_s])
+        de = optimize.OptimizeResult(x=x0, fun=objective(x0))
+        print(f"polish only, from pid.py's gains: J {de.fun:.5f}", flush=True)
+    else:
+        print(f"differential evolution: popsize {args.popsize} x {len(BOUNDS)} parameters, "
+              f"maxiter {args.maxiter}, seed {args.de_seed}", flush=True)
+        de = optimize.differential_evolution(
+            objective, BOUNDS, seed=args.de_seed, popsize=args.popsize, maxiter=args.maxiter,
+            tol=1e-4, polish=False, init="sobol", callback=progress)
+        print(f"DE: J {de.fun:.5f} after {de.nfev} evaluations ({de.message})", flush=True)
     nm = optimize.minimize(objective, de.x, method="Nelder-Mead", bounds=BOUNDS,
                            options={"xatol": 1e-3, "fatol": 1e-6, "maxfev": args.polish_evals,
                                     "initial_simplex": _simplex(de.x)})
@@ -274,7 +282,15 @@ def main(argv=None) -> int:
     ap.add_argument("--de-seed", type=int, default=1)
     ap.add_argument("--report-only", action="store_true",
                     help="skip the search; report pid.py's default gains")
+    ap.add_argument("--polish-only", action="store_true",
+                    help="skip the evolution: polish pid.py's default gains (Nelder-Mead)")
+    ap.add_argument("--level-corner", type=float, default=DEFAULT_LEVEL_CORNER_HZ,
+                    help="the road-level reference's corner [Hz] that the PID is tuned on "
+                         "(default: the product's, %(default)s Hz; 0 = absolute heights)")
     args = ap.parse_args(argv)
+    if not (math.isfinite(args.level_corner) and args.level_corner >= 0):
+        ap.error(f"--level-corner must be a finite number >= 0 Hz, got {args.level_corner}")
+    args.level = level_for("pid", args.level_corner)
 
     model = discretize(TABLE1, DT_S)
     loops = LoopMargins(model)
@@ -295,7 +311,7 @@ def main(argv=None) -> int:
           f"({20 * math.log10(mg['gm']):.1f} dB), phase margin {mg['pm_deg']:.1f} deg, "
           f"closed-loop spectral radius {mg['rho']:.6f}")
 
-    pid = make_pid(TABLE1, gains)
+    pid = make_pid(TABLE1, gains, level=args.level)
     laws = {"passive": make_controller("passive"), "lqr": make_controller("lqr"),
             "lqr-paper": make_controller("lqr-paper"), "pid": pid}
     j = cost(tuning.run(pid), mg, args)

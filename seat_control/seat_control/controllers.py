@@ -37,7 +37,8 @@ from .lqr import PAPER_K, PAPER_WEIGHTS, BrysonWeights, design_lqr
 __all__ = [
     "CONTROLLERS", "CONTROLLER_INFO", "STEPWISE_CONTROLLERS", "DEFAULT_CONTROLLER",
     "DEFAULT_SKYHOOK_C",
-    "StateFeedback", "ABSOLUTE_CONTROLLERS", "level_for",
+    "StateFeedback", "ABSOLUTE_CONTROLLERS", "level_for", "default_level_corner_hz",
+    "LEVEL_CORNER_HZ", "LEVEL_CORNER_OWN",
     "make_controller", "feedback_command", "level_feedback", "saturate", "stroke_guard",
     "closed_loop_poles", "check_stabilising",
 ]
@@ -68,14 +69,32 @@ DEFAULT_CONTROLLER = "lqr"
 DEFAULT_SKYHOOK_C = 2000.0
 
 
+#: Each controller's own corner of the road-level reference [Hz], where it is not
+#: :data:`~seat_control.level.DEFAULT_LEVEL_CORNER_HZ`. The PID's gains were tuned on
+#: absolute heights; at 0.15 Hz its level costs +1.1 % of a_w, at 0.135 Hz +0.9 % while it
+#: still lets go of a 10 cm step (docs/controllers.md, "Why 0.15 Hz").
+LEVEL_CORNER_HZ = {"pid": 0.135}
+#: The ``level_corner_hz`` that asks for the controller's own corner (the node's default).
+LEVEL_CORNER_OWN = -1.0
+
+
+def default_level_corner_hz(name: str) -> float:
+    """Controller ``name``'s own level corner [Hz] (0 for the :data:`ABSOLUTE_CONTROLLERS`)."""
+    if name in ABSOLUTE_CONTROLLERS:
+        return 0.0
+    return LEVEL_CORNER_HZ.get(name, DEFAULT_LEVEL_CORNER_HZ)
+
+
 def level_for(name: str, corner_hz: float | None = None, dt_s: float = 1e-3
               ) -> LevelReference:
-    """The level reference of controller ``name``: ``corner_hz`` [Hz] (None = the default
-    :data:`~seat_control.level.DEFAULT_LEVEL_CORNER_HZ`; 0 = off), always off for the
-    :data:`ABSOLUTE_CONTROLLERS`; ``dt_s`` [s] the loop step."""
+    """The level reference of controller ``name``: ``corner_hz`` [Hz] (None or
+    :data:`LEVEL_CORNER_OWN` = the controller's own, :func:`default_level_corner_hz`;
+    0 = off), always off for the :data:`ABSOLUTE_CONTROLLERS`; ``dt_s`` [s] the loop step."""
     if name in ABSOLUTE_CONTROLLERS:
         return LevelReference(0.0, dt_s)
-    return LevelReference(DEFAULT_LEVEL_CORNER_HZ if corner_hz is None else corner_hz, dt_s)
+    if corner_hz is None or corner_hz == LEVEL_CORNER_OWN:
+        corner_hz = default_level_corner_hz(name)
+    return LevelReference(corner_hz, dt_s)
 
 
 def make_controller(

@@ -66,7 +66,8 @@ class LevelReference:
         if isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) \
                 or c < 0 or c > MAX_LEVEL_CORNER_HZ:
             raise DesignError(f"level_corner_hz must be a number in [0, "
-                              f"{MAX_LEVEL_CORNER_HZ:g}] Hz (0 = off), got {c!r}")
+                              f"{MAX_LEVEL_CORNER_HZ:g}] Hz (0 = off; -1 = the controller's "
+                              f"own), got {c!r}")
         if not (isinstance(self.dt_s, (int, float)) and math.isfinite(self.dt_s)
                 and self.dt_s > 0):
             raise DesignError(f"level reference dt_s must be a number > 0 s, got "
