@@ -66,23 +66,23 @@ def test_a_malformed_state_does_not_reach_the_filter(node_factory):
     node = node_factory()
 
     def received(msg):                    # the bytes on the wire, read as the loop reads them
-        return node._read(serialize_message(msg))
+        return node.rt.read(serialize_message(msg))
 
     bad = JointState()
     bad.header.frame_id = node.frame_id
     bad.position = [0.0]                  # one joint: _kalman_measure would index [1]
-    assert not node._usable(received(bad))
+    assert not node.rt.usable(received(bad))
     with pytest.raises(IndexError):      # what the loop thread met before the check
-        node._kalman_measure(received(bad))
+        node.rt.measure_state(received(bad))
     other = JointState()
     other.header.frame_id = "another_seat"
     other.position, other.velocity, other.effort = [0.0] * 3, [0.0] * 3, [0.0] * 3
-    assert not node._usable(received(other))
+    assert not node.rt.usable(received(other))
     ok = JointState()
     ok.header.frame_id = node.frame_id
     ok.position, ok.velocity, ok.effort = [0.0] * 3, [0.0] * 3, [0.0] * 3
-    assert node._usable(received(ok))
-    assert node._read(serialize_message(ok)[:20]) is None    # truncated: not a state
+    assert node.rt.usable(received(ok))
+    assert node.rt.read(serialize_message(ok)[:20]) is None    # truncated: not a state
 
 
 def test_read_only_parameters_are_refused_and_dynamic_ones_act(node_factory):

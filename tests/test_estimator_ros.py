@@ -240,7 +240,7 @@ def test_the_nodes_filter_is_the_estimator_object_and_a_redesign_reaches_it():
                 msg.position = [stroke + 0.1, 0.1, 0.05]
                 msg.velocity, msg.effort = [0.0] * 3, [0.0]
                 # the bytes a subscriber receives, read as the loop reads them
-                u = node._kalman_command(node._read(serialize_message(msg)))
+                u, _fb = node.rt.answer_state(node.rt.read(serialize_message(msg)))
                 y = np.array([a_seat, msg.position[0] - msg.position[1], a_floor])
                 return u, y
 

@@ -28,15 +28,10 @@ from __future__ import annotations
 
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
-from .paramspec import ParamSpec
+from .paramspec import LIFECYCLE_PARAMS
 
 __all__ = ["ManagedNode", "LIFECYCLE_PARAMS", "PRIMARY_STATES"]
 
-LIFECYCLE_PARAMS = (
-    ParamSpec("autostart", True,
-              "configure and activate at start-up; false: wait for the lifecycle "
-              "transitions (seatstack lifecycle NODE configure|activate)"),
-)
 #: lifecycle_msgs/msg/State primary state id -> label
 PRIMARY_STATES = {1: "unconfigured", 2: "inactive", 3: "active", 4: "finalized"}
 

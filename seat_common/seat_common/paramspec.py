@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["ParamSpec", "RT_PARAMS", "validate_value", "ParamSpecError"]
+__all__ = ["ParamSpec", "RT_PARAMS", "LIFECYCLE_PARAMS", "validate_value", "ParamSpecError"]
 
 
 class ParamSpecError(ValueError):
@@ -108,4 +108,12 @@ RT_PARAMS = (
               "SCHED_FIFO priority of the process's main (executor) thread, not pinned; it holds "
               "the GIL the loop thread needs, so a descheduled executor delays the loop; keep it "
               "below rt_middleware_priority (0 = off)", "", 0, 99),
+)
+
+
+#: The managed nodes' own parameter (seat_common.lifecycle.ManagedNode).
+LIFECYCLE_PARAMS = (
+    ParamSpec("autostart", True,
+              "configure and activate at start-up; false: wait for the lifecycle "
+              "transitions (seatstack lifecycle NODE configure|activate)"),
 )

@@ -42,7 +42,7 @@ def add_parser(p) -> None:
     p.add_argument("--level-corner", type=float, default=None, metavar="HZ",
                    help="corner of the controller's road-level reference: it acts on heights "
                         "relative to the road level it tracks (0: absolute heights, as the "
-                        "paper; lqr-paper always; docs/controllers.md) [0.15]")
+                        "paper; lqr-paper always; docs/controllers.md) [0.15; pid 0.135]")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--duration", type=float, default=None, help="drive time in s [20]")
     g.add_argument("--distance", type=float, default=None, help="drive distance in m")
