@@ -19,6 +19,8 @@ CORE = [
     "road_profile.csv_road",
     "seat_control.lqr", "seat_control.controllers", "seat_control.closed_loop",
     "seat_control.comfort", "seat_control.comfort.shock", "seat_control.level",
+    "seat_control.runtime", "seat_control.drive_end", "seat_control.nodes.controller_params",
+    "seat_sim.drive", "seat_sim.road_ring", "seat_sim.nodes.sim_params", "seat_common.lockstep",
 ]
 #: The offline packages (a laptop without ROS installs them): every module of them.
 OFFLINE_PACKAGES = ("seat_study", "seat_analysis")

@@ -40,10 +40,11 @@ def plant():
     assert node.pub_state.get_subscription_count() >= 1, "the listener was not discovered"
     # a road of its own (a 2 Hz, 2 cm sine), as if the road node had sent it
     k = np.arange(10_000)
-    node.road[:k.size] = 0.02 * np.sin(2 * np.pi * 2.0 * k * node.dt_s)
-    node.road_hi = k.size - 1
-    node._stamp0_ns = 1_000_000_000_000
-    node.device.start(node.road[0])
+    road = node.drive.road
+    road.z[:k.size] = 0.02 * np.sin(2 * np.pi * 2.0 * k * node.dt_s)
+    road.hi = k.size - 1
+    node.drive.stamp0_ns = 1_000_000_000_000
+    node.device.start(road.z[0])
     yield node, ex, got
     node.on_exit()
     ex.shutdown()
@@ -62,23 +63,25 @@ def _collect(ex, got, n_applied, n_state):
 
 def _k_of(msg, node) -> int:
     s = msg.header.stamp
-    return (s.sec * 1_000_000_000 + s.nanosec - node._stamp0_ns) // node.dt_ns
+    return (s.sec * 1_000_000_000 + s.nanosec - node.drive.stamp0_ns) // node.dt_ns
 
 
 def _stepped_alone(node, k0, n):
     """The same physics, stepped by a second device: what the plant must have integrated."""
     from seat_sim.device import SeatDevice
-    dev = SeatDevice(node.params, node.dt_s, node.timeout_steps, accel_noise_std=0.0)
-    dev.start(node.road[0])
+    dev = SeatDevice(node.device.params, node.dt_s, node.rules.timeout_steps,
+                     accel_noise_std=0.0)
+    road = node.drive.road.z
+    dev.start(road[0])
     for k in range(k0 + n):
-        dev.step(k, node.road[k])
+        dev.step(k, road[k])
     return dev.x
 
 
 def test_past_the_budget_every_step_is_integrated_and_recorded_only_the_newest_sampled(plant):
     node, ex, got = plant
     late = time.monotonic_ns() - 10 * N_STEPS * node.dt_ns   # the budget is spent already
-    k = node._catch_up(0, 0, N_STEPS, late)
+    k = node.drive.catch_up(node, 0, N_STEPS, late)
     assert k == N_STEPS
     _collect(ex, got, N_STEPS, 1)
     # the plant's record of every step, in order
@@ -98,7 +101,7 @@ def test_past_the_budget_every_step_is_integrated_and_recorded_only_the_newest_s
 def test_within_the_budget_every_sample_goes_out(plant):
     node, ex, got = plant
     early = time.monotonic_ns() + 10**12                # a budget that cannot be spent
-    k = node._catch_up(0, 0, N_STEPS, early)
+    k = node.drive.catch_up(node, 0, N_STEPS, early)
     assert k == N_STEPS
     _collect(ex, got, N_STEPS, N_STEPS)
     assert [_k_of(m, node) for m in got["state"]] == list(range(1, N_STEPS + 1))
@@ -108,8 +111,8 @@ def test_within_the_budget_every_sample_goes_out(plant):
 
 def test_the_catch_up_stops_at_the_end_of_the_drive(plant):
     node, ex, got = plant
-    node.max_steps = 25
-    k = node._catch_up(10, 0, N_STEPS, time.monotonic_ns() - 10 * N_STEPS * node.dt_ns)
+    node.drive.max_steps = 25
+    k = node.drive.catch_up(node, 10, N_STEPS, time.monotonic_ns() - 10 * N_STEPS * node.dt_ns)
     assert k == 25
     _collect(ex, got, 15, 1)
     assert [_k_of(m, node) for m in got["applied"]] == list(range(10, 25))

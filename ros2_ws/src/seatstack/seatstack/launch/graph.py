@@ -48,9 +48,9 @@ NODES = (
     NodeSpec("comfort_monitor", "seat_control.nodes.comfort_monitor_node",
              "seat_control.nodes.comfort_monitor_node:MONITOR_PARAMS"),
     NodeSpec("lqr_controller", "seat_control.nodes.controller_node",
-             "seat_control.nodes.controller_node:CONTROLLER_PARAMS"),
+             "seat_control.nodes.controller_params:CONTROLLER_PARAMS"),
     NodeSpec("road_profile", "road_profile.nodes.road_node", "road_profile.nodes.road_node:ROAD_PARAMS"),
-    NodeSpec("seat_sim", "seat_sim.nodes.sim_node", "seat_sim.nodes.sim_node:SIM_PARAMS"),
+    NodeSpec("seat_sim", "seat_sim.nodes.sim_node", "seat_sim.nodes.sim_params:SIM_PARAMS"),
 )
 
 #: ``--plant driver``: the actuator driver replaces the simulator (with the hardware emulator,
