@@ -66,7 +66,23 @@ def stats_from_record(rec: dict, duration_s: float) -> dict:
         "missed_steps": int(rec.get("missed_steps", 0)),
         "lost_commands": int(n_pub - answered.sum()),
         "overrun_steps": int(rec.get("overrun_steps", 0)),
+        # the clean start: steps among the first START_STEPS not applied fresh
+        "start_non_fresh": start_non_fresh(rec),
     }
+
+
+#: the steps of a drive's start that ``bench --start`` looks at
+START_STEPS = 100
+
+
+def start_non_fresh(rec: dict, n: int = START_STEPS) -> int | None:
+    """Steps among the first ``n`` whose applied command was not fresh (reason code other
+    than APPLIED_FRESH in the plant's record ``why``); None without that record."""
+    from seat_common.interfaces import APPLIED_FRESH
+    why = rec.get("why")
+    if why is None or why.shape[0] < n or (why[:n] < 0).any():
+        return None
+    return int((why[:n] != APPLIED_FRESH).sum())
 
 
 def lockstep_figures(rec: dict, cpu: dict | None, launched_s: float | None = None) -> dict:

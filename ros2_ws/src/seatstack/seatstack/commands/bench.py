@@ -48,8 +48,13 @@ def add_parser(p) -> None:
                    help="a lockstep drive of --duration s of simulated time instead, no "
                         "baseline: its real-time factor and CPU per step, also written to "
                         "--results (docs/performance.md)")
+    p.add_argument("--start", type=int, default=0, metavar="N",
+                   help="the clean start instead: N real-time drives of 2 s per controller "
+                        "(and the LQR on the Kalman estimate); the plant's record of its first "
+                        "100 steps: how many were not fresh. Also written to --results")
     p.add_argument("--results", default=None, metavar="DIR",
-                   help="--lockstep: where its JSON and Markdown go [benchmarks/results]")
+                   help="--lockstep, --start: where the JSON and Markdown go "
+                        "[benchmarks/results]")
     p.add_argument("--quiet", action="store_true", help="no status display")
     p.add_argument("--domain-id", type=int, default=None)
 
@@ -69,6 +74,13 @@ def run(args) -> int:
     if args.controller not in CONTROLLERS:
         raise SeatstackError(f"--controller must be one of {', '.join(CONTROLLERS)}, got "
                              f"{args.controller!r}")
+    if args.start < 0:
+        raise SeatstackError(f"--start must be >= 0 drives, got {args.start}")
+    if args.start:
+        if args.lockstep or args.live or args.compose:
+            raise SeatstackError("--start measures real-time drives as `seatstack run` starts "
+                                 "them: without --lockstep, --live and --compose")
+        return _run_start(args)
     if args.lockstep:
         if args.live or args.compose:
             raise SeatstackError("--lockstep measures the drive as `seatstack run --lockstep` "
@@ -137,6 +149,58 @@ def _run_lockstep(args) -> int:
     from seat_common.results import markdown_table
     print(lockstep_title(result))
     print(markdown_table(lockstep_rows(result)))
+    print("results: " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+#: the drives of ``--start``: every controller that acts, and the LQR on the estimate
+START_DRIVE_S = 2.0
+
+
+def _start_variants() -> list[tuple[str, str, dict]]:
+    from seat_control.controllers import CONTROLLERS
+    out = [(n, n, {}) for n in CONTROLLERS if n != "passive"]
+    return out + [("lqr+kalman", "lqr", {"lqr_controller": {"estimator": "kalman"}})]
+
+
+def _run_start(args) -> int:
+    """``--start N``: N real-time drives per controller; non-fresh steps among the first
+    100 of each, from the plant's own record (bench.runner.start_non_fresh)."""
+    from rich.progress import Progress
+
+    from seat_common.results import markdown_table, write_results
+    from seatstack.bench.runner import START_STEPS, run_variant
+    variants = _start_variants()
+    drives: dict[str, list[int | None]] = {}
+    with Progress(disable=args.json or args.quiet) as bar:
+        task = bar.add_task("clean-start drives", total=args.start * len(variants))
+        for label, ctl, extra in variants:
+            drives[label] = []
+            for _ in range(args.start):
+                r = run_variant("ours", START_DRIVE_S, rt=args.rt, domain_id=args.domain_id,
+                                controller=ctl, extra=extra)
+                drives[label].append(r["start_non_fresh"])
+                bar.advance(task)
+    result = {"mode": {"rt": args.rt, "drives_per_controller": args.start,
+                       "drive_s": START_DRIVE_S, "first_steps": START_STEPS},
+              "non_fresh": drives}
+    rows = [{"controller": n, "drives": len(v),
+             "drives with 0 non-fresh": sum(1 for x in v if x == 0),
+             "max non-fresh": max((x for x in v if x is not None), default="-"),
+             "mean non-fresh": (round(sum(x for x in v if x is not None)
+                                      / max(1, sum(x is not None for x in v)), 2))}
+            for n, v in drives.items()]
+    title = (f"Clean start: non-fresh steps among the first {START_STEPS} of "
+             f"{args.start} real-time drives per controller"
+             f"{', real-time settings' if args.rt else ''}")
+    paths = write_results("bench_start", result, rows, title=title, out_dir=args.results,
+                          notes="A step is non-fresh when the plant applied a held or passive "
+                                "command, by its own record (/seat/applied reason codes).")
+    if args.json:
+        print(json.dumps(result, indent=1))
+        return 0
+    print(title)
+    print(markdown_table(rows))
     print("results: " + ", ".join(str(p) for p in paths))
     return 0
 
