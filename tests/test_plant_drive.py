@@ -143,7 +143,9 @@ def test_the_status_puts_a_conflict_before_anything_else():
     assert "several publishers" in plant_status(**dict(base, conflict="/a, /b"))[1]
     assert plant_status(**dict(base, actuator_on=False))[0] == "WARN"
     assert plant_status(**dict(base, stalled="the road", waited_s=6.0))[0] == "WARN"
-    assert plant_status(**dict(base, started=False))[0] == "WARN"
+    # the start-up is no warning: an ordinary drive ends without one (its timeout is)
+    assert plant_status(**dict(base, started=False)) == ("OK",
+                                                         "waiting for road and controller")
     assert plant_status(**dict(base, counters=dict(c, road_late=3)))[0] == "WARN"
 
 

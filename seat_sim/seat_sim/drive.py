@@ -368,8 +368,8 @@ def plant_status(*, conflict: str, actuator_on: bool, lifecycle: str, stepping: 
     if stalled:
         return ("WARN" if waited_s >= 5.0 else "OK",
                 f"lockstep: stalled {waited_s:.0f} s, waiting for {stalled}")
-    if not started:
-        return "WARN", "waiting for road and controller"
+    if not started:     # the start-up (its timeout is an ERROR of the node)
+        return "OK", "waiting for road and controller"
     c = counters
     if c["cmd_nan"] or c["cmd_foreign"] or c["cmd_frame"] or c["road_late"]:
         return "WARN", "running; bad or foreign commands or late road samples counted"
