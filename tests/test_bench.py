@@ -1,4 +1,5 @@
-"""`seatstack bench --json` runs both graphs and reports every figure (no timing asserts)."""
+"""`seatstack bench --json` runs both graphs and reports every figure, and writes them as
+its result files (no timing asserts)."""
 from __future__ import annotations
 
 import json
@@ -13,11 +14,17 @@ KEYS = {"steps", "rate_hz", "period_ms", "latency_ms", "late_steps", "missed_ste
         "lost_commands", "processes"}
 
 
-def test_bench_json_has_every_field():
+def test_bench_json_has_every_field(tmp_path):
     p = subprocess.run([sys.executable, "-m", "seatstack.cli", "bench", "--duration", "3",
-                        "--json"], capture_output=True, text=True, timeout=400)
+                        "--json", "--results", str(tmp_path)], capture_output=True, text=True,
+                       timeout=400)
     assert p.returncode == 0, p.stderr[-2000:]
     r = json.loads(p.stdout)
+    # and the same figures as the result files a bench writes (benchmarks/results/)
+    written = json.loads((tmp_path / "bench_loop.json").read_text())["figures"]
+    assert written["missed_steps"] == r["missed_steps"]
+    assert written["baseline"]["steps"] == r["baseline"]["steps"] == 3000
+    assert "| missed steps |" in (tmp_path / "bench_loop.md").read_text()
     for variant in (r, r["baseline"]):
         assert KEYS <= set(variant)
         assert set(variant["rate_hz"]) == {"state", "command"}

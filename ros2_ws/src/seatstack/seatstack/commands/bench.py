@@ -1,7 +1,9 @@
 """``seatstack bench``: the whole graph for ``--duration`` s, then the naive baseline graph
 for the same time, measured the same way; figures side by side with ratios. Our graph is
 started by ``seatstack run``'s own launcher code, and the CPU of each of its processes (the
-launcher included) is printed beside its target.
+launcher included) is printed beside its target. The figures are also written as JSON and a
+Markdown table into ``benchmarks/results/`` (:func:`write_loop_results`: ``bench_loop``, or
+a name that says the mode, such as ``bench_loop_compose``).
 
 ``--lockstep``: a lockstep drive of ``--duration`` s of simulated time instead (with the LQR,
 and with ``--controller`` beside it), no baseline: its real-time factor (simulated s per wall
@@ -20,6 +22,10 @@ from seatstack.commands._controllers import ControllerOption
 __all__ = ["add_parser", "run"]
 
 TARGETS = {"latency_ms.p50": 0.25, "latency_ms.p99": 1.0}
+#: targets given as a fraction of the drive's steps (at most 1 in 10 000)
+STEP_TARGETS = {"late_steps": 1e-4, "missed_steps": 1e-4}
+#: the command rate's target: 1000 Hz within 0.2 %
+RATE_TARGET_HZ = 998.0
 
 
 def add_parser(p) -> None:
@@ -49,7 +55,7 @@ def add_parser(p) -> None:
                         "baseline: its real-time factor and CPU per step, also written to "
                         "--results (docs/performance.md)")
     p.add_argument("--results", default=None, metavar="DIR",
-                   help="--lockstep: where its JSON and Markdown go [benchmarks/results]")
+                   help="where the JSON and Markdown of the figures go [benchmarks/results]")
     p.add_argument("--quiet", action="store_true", help="no status display")
     p.add_argument("--domain-id", type=int, default=None)
 
@@ -99,11 +105,14 @@ def run(args) -> int:
     result["baseline"] = base
     result["live"] = live
     result["mode"]["controller"] = args.controller
+    result["mode"]["no_baseline"] = args.no_baseline
     result["other_controller"] = other
+    paths = write_loop_results(result, args.results)
     if args.json:
         print(json.dumps(result, indent=1))
         return 0
     _print(result)
+    print("results: " + ", ".join(str(p) for p in paths))
     if live is not None:
         _print_live(result, live)
     if other is not None:
@@ -192,6 +201,105 @@ def write_lockstep_results(result: dict, where: str | None = None,
         notes="Real-time factor: simulated seconds per wall second from the first step to "
               "the last (start-up excluded). Work per step: CPU of every process of the "
               "graph over the stepping window, per step.")
+
+
+def loop_results_name(mode: dict) -> str:
+    """The stem of the real-time bench's result files: ``bench_loop``, with the non-default
+    options in its name (``_compose``, ``_no-rt``, ``_load2``, ``_live``, ``_mpc``,
+    ``_no-baseline``), so a variant never overwrites the default's figures."""
+    name = "bench_loop"
+    name += "_compose" if mode.get("compose") else ""
+    name += "" if mode.get("rt", True) else "_no-rt"
+    name += f"_load{mode['load']}" if mode.get("load") else ""
+    name += "_live" if mode.get("live") else ""
+    c = mode.get("controller", "lqr")
+    name += "" if c == "lqr" else f"_{c}"
+    name += "_no-baseline" if mode.get("no_baseline") else ""
+    return name
+
+
+def loop_title(result: dict) -> str:
+    """The heading of the real-time bench's table."""
+    m = result["mode"]
+    return (f"The 1 kHz loop, {m['duration_s']:g} s per graph"
+            f"{', composed' if m.get('compose') else ''}"
+            f"{', real-time profile' if m.get('rt') else ', normal scheduling'}"
+            f"{', ' + str(m['load']) + ' CPU hogs' if m.get('load') else ''}")
+
+
+def _target(path: str, steps) -> str:
+    if path in TARGETS:
+        return f"<= {TARGETS[path]:g}"
+    if path in STEP_TARGETS and isinstance(steps, int):
+        return f"<= {STEP_TARGETS[path] * steps:g}"
+    if path == "rate_hz.command":
+        return f">= {RATE_TARGET_HZ:g}"
+    return ""
+
+
+def loop_rows(result: dict) -> list[dict]:
+    """The real-time bench's figures as table rows: one per figure; columns ``ours``,
+    ``baseline`` and their ratio, the target, and a column per extra run (``viewer`` for
+    ``--live``, the ``--controller`` name); then CPU [% of a core over the stepping window]
+    and peak RSS [MB] per process."""
+    base = result.get("baseline") or {}
+    extra = {}
+    if result.get("live"):
+        extra["viewer"] = result["live"]
+    if result.get("other_controller"):
+        extra[result["mode"].get("controller", "other")] = result["other_controller"]
+    paths = [("rate state [Hz]", "rate_hz.state"), ("rate command [Hz]", "rate_hz.command")]
+    for k in ("period_ms", "latency_ms"):
+        for q in ("p50", "p99", "p999", "max"):
+            paths.append((f"{k.split('_')[0]} {q} [ms]", f"{k}.{q}"))
+    paths += [("steps", "steps"), ("late steps (> 1.5 ms)", "late_steps"),
+              ("missed steps", "missed_steps"), ("lost commands", "lost_commands")]
+    def cell(v):
+        return "-" if v is None else v
+    rows = []
+    for label, path in paths:
+        a, b = _get(result, path), _get(base, path) if base else None
+        ratio = a / b if isinstance(a, (int, float)) and isinstance(b, (int, float)) and b \
+            else None
+        rows.append({"figure": label, "ours": cell(a), "baseline": cell(b),
+                     "ours/baseline": cell(ratio),
+                     **{n: cell(_get(r, path)) for n, r in extra.items()},
+                     "target": _target(path, result.get("steps"))})
+    procs = list(result.get("processes") or {})
+    procs += [n for n in (base.get("processes") or {}) if n not in procs]
+    for n in procs:
+        for label, key in (("CPU", "cpu_percent"), ("RSS", "rss_mb")):
+            a = ((result.get("processes") or {}).get(n) or {}).get(key)
+            b = ((base.get("processes") or {}).get(n) or {}).get(key)
+            t = (result.get("cpu") or {}).get("target_percent", {}).get(n) \
+                if key == "cpu_percent" else None
+            rows.append({"figure": f"{label} {n} [{'%' if key == 'cpu_percent' else 'MB'}]",
+                         "ours": cell(a), "baseline": cell(b), "ours/baseline": "-",
+                         **{e: cell(((r.get("processes") or {}).get(n) or {}).get(key))
+                            for e, r in extra.items()},
+                         "target": "" if t is None else f"<= {t:g}"})
+    return rows
+
+
+def write_loop_results(result: dict, where: str | None = None,
+                       commit_id: str | None = None) -> tuple[Path, Path]:
+    """``result`` (``seatstack bench``'s real-time figures, ``--json``'s object) as
+    ``<loop_results_name>.json`` and ``.md`` in ``where`` (default: benchmarks/results);
+    returns the two paths."""
+    from seat_common.results import write_results
+    slim = {k: v for k, v in result.items() if k != "workdir"}
+    for k in ("baseline", "live", "other_controller"):
+        if isinstance(slim.get(k), dict):
+            slim[k] = {kk: vv for kk, vv in slim[k].items() if kk != "workdir"}
+    return write_results(
+        loop_results_name(result["mode"]), slim, loop_rows(result), title=loop_title(result),
+        out_dir=where, commit_id=commit_id,
+        notes="Our graph, then the naive rclpy baseline graph for the same time, both read "
+              "from the plant's own per-step record. Latency: state publish to the "
+              "command's receive at the plant. Late step: the loop woke more than 1.5 ms "
+              "after its previous wake. Missed step: no fresh command by the deadline. "
+              "CPU: % of one core over the stepping window (the baseline: psutil from 8 s "
+              "after its start).")
 
 
 def _print_controller(ours: dict, other: dict, name: str) -> None:
