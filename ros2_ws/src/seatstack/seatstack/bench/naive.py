@@ -139,11 +139,22 @@ def main() -> int:
             ex.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # stopped by the bench's time limit: rclpy's SIGINT handler shut the context down
+        # between two spins, and the next one cannot create its timer (RCLError)
+        if rclpy.ok():
+            raise
     finally:
         if role == "sim":
-            time.sleep(0.05)
-            ex.spin_once(timeout_sec=0.01)
-            node.save()
+            try:
+                if rclpy.ok():
+                    time.sleep(0.05)
+                    ex.spin_once(timeout_sec=0.01)    # the answers still on their way
+            except Exception:
+                if rclpy.ok():                        # not a SIGINT's shutdown: a fault
+                    raise
+            finally:
+                node.save()                           # the record of the steps it took
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
