@@ -1,7 +1,8 @@
 """Benchmark: the study's closed-loop simulation vs a plain one-sample-at-a-time Python loop.
 
-Both step the same ZOH model with the same saturated LQR on the same roads (the 14 scenarios,
-passive and active, 250 m each). Prints wall times (best of N repeats), their ratio, and the
+Both step the same ZOH model with the same saturated LQR (on absolute heights: the plain
+loop has no road-level reference) on the same roads (the 14 scenarios, passive and active,
+250 m each). Prints wall times (best of N repeats), their ratio, and the
 time of a full `seatstack study` with figures. Goal: >= 100x, and the study <= 30 s.
 The figures are written to ``benchmarks/results/bench_study.json`` and ``.md``
 (seat_common.results).
@@ -57,8 +58,9 @@ def write(f: dict, out_dir=None, argv=None, commit_id=None):
     return write_results(
         "bench_study", f, results_rows(f), out_dir=out_dir, argv=argv, commit_id=commit_id,
         title="The study's closed loop: compiled vs a plain Python loop",
-        notes="Both step the same ZOH model with the same saturated LQR on the same roads "
-              "(the 14 scenarios, passive and LQR, 250 m each), in one process; best and "
+        notes="Both step the same ZOH model with the same saturated LQR (on absolute "
+              "heights) on the same roads (the 14 scenarios, passive and LQR, 250 m each), "
+              "in one process; best and "
               "median of the repeats. The study: a whole `seatstack study` with its figures, "
               "as a subprocess.")
 
@@ -74,7 +76,8 @@ def main(argv: list[str] | None = None) -> int:
     cases = []
     for cls, v in PAPER_SCENARIOS:
         for ctrl in ("passive", "lqr"):
-            sc = Scenario(road_class=cls, speed_kmh=v, controller=ctrl)
+            # on absolute heights (level reference off): the plain loop's law
+            sc = Scenario(road_class=cls, speed_kmh=v, controller=ctrl, level_corner_hz=0.0)
             cases.append((road_samples(sc), controller_for(sc)))
     n_steps = sum(len(z) for z, _ in cases)
     simulate(model, cases[0][1], cases[0][0][:10])  # compile / load the numba cache
