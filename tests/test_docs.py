@@ -170,7 +170,9 @@ def test_every_relative_link_resolves(page):
 @pytest.mark.parametrize("page", DOCS, ids=_ids)
 def test_every_file_a_page_names_exists(page):
     bad = missing_paths(page)
-    assert not bad, f"{_ids(page)}: files named that do not exist: {bad}"
+    hint = ("; a file of benchmarks/results/ is written by its benchmark (the command is in "
+            "benchmarks/results/README.md)" if any("results/" in b for b in bad) else "")
+    assert not bad, f"{_ids(page)}: files named that do not exist: {bad}{hint}"
 
 
 @pytest.mark.parametrize("page", PROSE, ids=_ids)
