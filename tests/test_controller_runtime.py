@@ -201,10 +201,13 @@ def test_the_status_line_names_what_is_going_on():
     base = dict(active=True, lifecycle="active", drive_ended=None, stale=False,
                 waiting=False, answered_any=True, counters=c, law_name="lqr")
     assert controller_status(**base) == ("OK", "running lqr")
-    assert controller_status(**dict(base, active=False))[0] == "WARN"
+    # the bring-up (not active yet, no state asked yet) is no warning
+    assert controller_status(**dict(base, active=False, lifecycle="inactive")) == (
+        "OK", "lifecycle inactive: not answering states")
     assert controller_status(**dict(base, stale=True))[0] == "ERROR"
     assert controller_status(**dict(base, stale=True, waiting=True))[0] == "WARN"
     assert controller_status(**dict(base, stale=True, drive_ended="drive ended: x")) == \
         ("OK", "drive ended: x")
-    assert controller_status(**dict(base, answered_any=False))[0] == "WARN"
+    assert controller_status(**dict(base, answered_any=False)) == ("OK",
+                                                                   "waiting for seat/state")
     assert controller_status(**dict(base, counters=dict(c, state_frame=1)))[0] == "WARN"

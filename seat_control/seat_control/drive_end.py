@@ -113,9 +113,11 @@ class PlantWatch:
 def controller_status(*, active: bool, lifecycle: str, drive_ended: str | None,
                       stale: bool, waiting: bool, answered_any: bool, counters: dict,
                       law_name: str) -> tuple[str, str]:
-    """The controller's periodic status ``(level, text)``, level "OK", "WARN" or "ERROR"."""
+    """The controller's periodic status ``(level, text)``, level "OK", "WARN" or "ERROR".
+    Not yet active, or not yet asked (the bring-up) is OK: the plant's own status says
+    whether it lacks a command (fail-passive is its ERROR)."""
     if not active:
-        return "WARN", f"lifecycle {lifecycle}: not answering states"
+        return "OK", f"lifecycle {lifecycle}: not answering states"
     if drive_ended:
         return "OK", drive_ended
     if stale and waiting:
@@ -124,7 +126,7 @@ def controller_status(*, active: bool, lifecycle: str, drive_ended: str | None,
     if stale:
         return "ERROR", f"stale state: no {TOPICS.state}; output u = 0"
     if not answered_any:
-        return "WARN", f"waiting for {TOPICS.state}"
+        return "OK", f"waiting for {TOPICS.state}"
     if counters["state_nonfinite"] or counters["state_malformed"] or counters["state_frame"]:
         return "WARN", ("running; non-finite states were answered with u = 0, malformed or "
                         "wrong-frame ones dropped")
