@@ -188,3 +188,15 @@ def test_a_silent_node_shows_rate_0_not_its_last_one():
     assert g.snapshot()["command_rate_hz"] == 0.0
     g.update(_st("/lqr_controller", commands=32000), 12.0)     # heard again
     assert g.snapshot()["command_rate_hz"] == pytest.approx(1000.0)
+
+
+def test_a_status_right_after_another_does_not_make_a_rate_of_milliseconds():
+    """A node's extra report 2 ms after its periodic one (the end of a drive) replaces it:
+    the rate stays the counts over the last interval of at least 0.5 s, not 700 counts over
+    2 ms (350 kHz)."""
+    g = _graph()
+    g.update(_st("/lqr_controller", commands=2690), 101.452)
+    snap = g.snapshot()
+    assert snap["command_rate_hz"] == pytest.approx((2690 - 990) / (101.452 - 100.2))
+    g.update(_st("/lqr_controller", commands=3690), 102.452)          # the next interval
+    assert g.snapshot()["command_rate_hz"] == pytest.approx(1000.0)

@@ -39,6 +39,10 @@ LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 #: A node not heard from for longer than this [s] (or 2.5 of its last intervals between
 #: statuses, whichever is longer) is silent: its rates show 0. Nodes publish once a second.
 SILENT_S = 3.0
+#: a status sooner than this [s] after the last (a node's extra report, such as at the end of
+#: a drive) replaces it rather than starting a new rate interval: a rate over a few
+#: milliseconds of counts is noise (once: "command 673568.0 Hz")
+MIN_RATE_WINDOW_S = 0.5
 
 _PLANTS = ("seat_sim", "seat_driver")
 
@@ -126,7 +130,7 @@ class GraphStatus:
         if ns is None:
             ns = self.nodes[node] = NodeStatus(node)
         received_s = time.monotonic() if now_s is None else now_s
-        if st["values"] and ns.values and stamp_s > ns.stamp_s:
+        if st["values"] and ns.values and stamp_s >= ns.stamp_s + MIN_RATE_WINDOW_S:
             ns.prev_values, ns.prev_stamp_s = ns.values, ns.stamp_s
             ns.prev_received_s = ns.received_s
         ns.level, ns.message, ns.stamp_s = st["level"], st["message"], stamp_s
