@@ -15,7 +15,7 @@ CORE = [
     "seat_common.interfaces", "seat_common.paramspec", "seat_common.bag", "seat_common.cdr",
     "seat_common.csvtable", "seat_common.loop", "seat_sim.device",
     "seat_hardware.protocol", "seat_hardware.transport", "seat_hardware.emulator",
-    "seat_hardware.session",
+    "seat_hardware.session", "seat_hardware.secure",
     "road_profile.iso8608", "road_profile.synthesis", "road_profile.timebase",
     "road_profile.csv_road",
     "seat_control.lqr", "seat_control.controllers", "seat_control.closed_loop",

@@ -1,14 +1,23 @@
 """Binary frame protocol between the host (ROS driver) and the seat's actuator controller.
 
-Version 1. Every integer and float is **little-endian**; floats are IEEE 754. A frame is::
+Two versions share the header and the payloads. Every integer and float is
+**little-endian**; floats are IEEE 754. A version 1 frame (no authentication, only with
+``--insecure-link``) is::
 
     header (16 B) | payload (length B) | CRC-32 (4 B)
+
+A version 2 frame (the default; :mod:`.secure` makes and checks its security fields) is::
+
+    header (16 B) | payload (length B) | session u64 | freshness u64 | key id u32 | MAC (8 B) | CRC-32 (4 B)
+
+with the MAC over every byte before it (header, payload, session, freshness, key id) and the
+CRC over every byte before it (docs/hardware.md, section 4, has the reasoning).
 
 =======  ====  ======  ================================================================
 offset   size  type    field
 =======  ====  ======  ================================================================
 0        2     u16     magic 0x5EA7 (bytes A7 5E on the wire): sync for stream resync
-2        1     u8      version (1)
+2        1     u8      version (1 or 2)
 3        1     u8      frame type: 1 command, 2 measurement, 3 status / heartbeat
 4        2     u16     payload length [bytes] (<= :data:`MAX_PAYLOAD`)
 6        2     u16     sequence number: +1 per frame sent by this sender, wraps 65535 -> 0
@@ -31,15 +40,19 @@ command the actuator applied over the step into k). Emulator only (flag
 :attr:`Flag.EMULATED`; **not measurable on real hardware**): ``f64 x[7]`` = z1, z1dot, z2,
 z2dot, z3, z3dot, Fa [m, m/s, N] and ``f64 tyre_dyn_n`` (dynamic tyre force).
 
-Status payload (both directions, 68 B; device: its health, ~10 Hz and at once on a change;
-host: a heartbeat, 10 Hz, whose :attr:`Flag.HOST_READY` starts the device): ``u64 sample``,
-``u32 period_ns``, ``u16 flags``, ``u16 faults``, then 13 ``u32`` counters (wrapping):
-watchdog_trips, frames_rx, frames_tx, crc_errors, bad_frames, seq_lost, seq_reordered,
-cmd_fresh, cmd_held, passive_steps, saturated, overruns, cmd_rejected.
+Status payload (both directions, 68 B in version 1, 84 B in version 2; device: its health,
+~10 Hz and at once on a change; host: a heartbeat, 10 Hz, whose :attr:`Flag.HOST_READY`
+starts the device): ``u64 sample``, ``u32 period_ns``, ``u16 flags``, ``u16 faults``, then 13
+``u32`` counters (wrapping): watchdog_trips, frames_rx, frames_tx, crc_errors, bad_frames,
+seq_lost, seq_reordered, cmd_fresh, cmd_held, passive_steps, saturated, overruns,
+cmd_rejected; version 2 adds ``u64 ack_freshness``, the newest freshness value the sender
+accepted from its peer in this session (a host that restarts continues above it), and two
+``u32`` counters of refused frames: auth_failed (MAC wrong), replayed (not fresh).
 
-Decoding checks, in order: magic, length <= MAX_PAYLOAD, complete frame, CRC, version, type,
-payload length for the type. A corrupted frame is therefore always reported as a CRC error,
-and an intact frame of another protocol version as a version error. The CRC check value
+Decoding checks, in order: magic, length <= MAX_PAYLOAD, complete frame, CRC, version (one
+the receiver speaks), type, payload length for the type. A corrupted frame is therefore always
+reported as a CRC error, and an intact frame of another protocol version as a version error.
+The MAC of a version 2 frame is checked after decoding, by :mod:`.secure`. The CRC check value
 of ``b"123456789"`` is 0xCBF43926 (for an embedded implementation).
 """
 from __future__ import annotations
@@ -52,7 +65,8 @@ from dataclasses import dataclass
 from typing import NamedTuple, Union
 
 __all__ = [
-    "MAGIC", "MAGIC_BYTES", "VERSION", "MAX_PAYLOAD", "HEADER_SIZE", "CRC_SIZE",
+    "MAGIC", "MAGIC_BYTES", "VERSION", "VERSION_V1", "VERSION_V2", "MAX_PAYLOAD",
+    "HEADER_SIZE", "CRC_SIZE", "SEC_SIZE", "MAC_SIZE", "SecInfo",
     "FrameType", "CommandMode", "Flag", "Fault", "CMD_PASSIVE", "N_STATUS_COUNTERS",
     "Command", "Measurement", "Status", "Frame", "Payload",
     "pack", "pack_command", "pack_measurement", "pack_status", "unpack", "frame_size",
@@ -63,7 +77,9 @@ __all__ = [
 
 MAGIC = 0x5EA7
 MAGIC_BYTES = struct.pack("<H", MAGIC)
-VERSION = 1
+VERSION_V1 = 1      # no authentication (``--insecure-link`` only)
+VERSION_V2 = 2      # freshness value and truncated MAC on every frame (the default)
+VERSION = VERSION_V2
 #: Largest payload accepted [bytes]; bounds how long a garbage header can stall a stream.
 MAX_PAYLOAD = 240
 SEQ_MODULO = 1 << 16
@@ -74,8 +90,13 @@ _COMMAND = struct.Struct("<QBBHf")
 _MEAS = struct.Struct("<QHHfffff")
 _STATE = struct.Struct("<8d")
 _STATUS = struct.Struct("<QIHH13I")
+_STATUS2 = struct.Struct("<QIHH13IQII")
+#: version 2 security fields after the payload: session, freshness, key id (then the MAC)
+SEC_FIELDS = struct.Struct("<QQI")
+MAC_SIZE = 8                     # the MAC truncated to 64 bits [bytes]
 HEADER_SIZE = _HEADER.size       # 16
 CRC_SIZE = _CRC.size             # 4
+SEC_SIZE = SEC_FIELDS.size + MAC_SIZE   # 28
 N_STATUS_COUNTERS = 13
 
 
@@ -210,49 +231,72 @@ class Status(NamedTuple):
     saturated: int = 0
     overruns: int = 0
     cmd_rejected: int = 0
+    ack_freshness: int = 0     # version 2: newest freshness accepted from the peer
+    auth_failed: int = 0       # version 2: frames refused, MAC wrong (wrapping u32)
+    replayed: int = 0          # version 2: authentic frames refused as not fresh (u32)
 
 
 Payload = Union[Command, Measurement, Status]
 
 
+class SecInfo(NamedTuple):
+    """The security fields of a version 2 frame, and the bytes its MAC covers."""
+
+    session: int
+    freshness: int
+    key_id: int
+    mac: bytes
+    signed: bytes
+
+
 class Frame(NamedTuple):
-    """One decoded frame: its type, sequence number, sender timestamp [ns] and payload."""
+    """One decoded frame: its type, sequence number, sender timestamp [ns] and payload;
+    ``sec`` holds a version 2 frame's security fields (None for version 1)."""
 
     type: FrameType
     seq: int
     time_ns: int
     payload: Payload
+    sec: SecInfo | None = None
 
 
 _MEAS_SIZES = (_MEAS.size, _MEAS.size + _STATE.size)   # 32, 96
 _SIZES = {FrameType.COMMAND: (_COMMAND.size,), FrameType.MEASUREMENT: _MEAS_SIZES,
           FrameType.STATUS: (_STATUS.size,)}
+_SIZES2 = {**_SIZES, FrameType.STATUS: (_STATUS2.size,)}
 
 
-def frame_size(payload_len: int) -> int:
+def frame_size(payload_len: int, version: int = VERSION_V1) -> int:
     """Bytes on the wire of a frame with ``payload_len`` payload bytes."""
-    return HEADER_SIZE + payload_len + CRC_SIZE
+    sec = SEC_SIZE if version == VERSION_V2 else 0
+    return HEADER_SIZE + payload_len + sec + CRC_SIZE
 
 
 # ------------------------------------------------------------------------------- packing
-def _frame(ftype: int, body: bytes, seq: int, time_ns: int) -> bytes:
+def _frame(ftype: int, body: bytes, seq: int, time_ns: int, sec=None) -> bytes:
+    """Header + body (+ the security fields and MAC that ``sec.seal`` appends to the bytes
+    so far: version 2) + CRC-32."""
     if not 0 <= time_ns < 1 << 64:
         raise FrameValueError(f"time_ns must be in [0, 2**64) ns, got {time_ns!r}")
-    head = _HEADER.pack(MAGIC, VERSION, ftype, len(body), seq & 0xFFFF, time_ns)
+    version = VERSION_V1 if sec is None else VERSION_V2
+    head = _HEADER.pack(MAGIC, version, ftype, len(body), seq & 0xFFFF, time_ns)
     data = head + body
+    if sec is not None:
+        data += sec.seal(data)
     return data + _CRC.pack(zlib.crc32(data))
 
 
-def pack_command(cmd: Command, seq: int, time_ns: int) -> bytes:
-    """Frame bytes of a command. ``value`` may be NaN (a device must reject it)."""
+def pack_command(cmd: Command, seq: int, time_ns: int, sec=None) -> bytes:
+    """Frame bytes of a command. ``value`` may be NaN (a device must reject it). With
+    ``sec`` (a :class:`~.secure.SecureLink`) a version 2 frame, else version 1."""
     try:
         body = _COMMAND.pack(cmd.ref_sample, int(cmd.mode), cmd.flags, 0, cmd.value)
     except (struct.error, OverflowError) as exc:
         raise FrameValueError(f"command cannot be packed: {exc}") from None
-    return _frame(FrameType.COMMAND, body, seq, time_ns)
+    return _frame(FrameType.COMMAND, body, seq, time_ns, sec)
 
 
-def pack_measurement(m: Measurement, seq: int, time_ns: int) -> bytes:
+def pack_measurement(m: Measurement, seq: int, time_ns: int, sec=None) -> bytes:
     """Frame bytes of a measurement; with ``m.state`` the 96-byte emulator layout."""
     emu = int(Flag.EMULATED)
     flags = (int(m.flags) & ~emu) | (emu if m.state is not None else 0)
@@ -264,27 +308,30 @@ def pack_measurement(m: Measurement, seq: int, time_ns: int) -> bytes:
             body += _STATE.pack(*m.state, tyre)
     except (struct.error, OverflowError, TypeError) as exc:
         raise FrameValueError(f"measurement cannot be packed: {exc}") from None
-    return _frame(FrameType.MEASUREMENT, body, seq, time_ns)
+    return _frame(FrameType.MEASUREMENT, body, seq, time_ns, sec)
 
 
-def pack_status(s: Status, seq: int, time_ns: int) -> bytes:
-    """Frame bytes of a status / heartbeat (counters are taken modulo 2**32)."""
-    counters = [int(v) & 0xFFFFFFFF for v in s[4:]]
+def pack_status(s: Status, seq: int, time_ns: int, sec=None) -> bytes:
+    """Frame bytes of a status / heartbeat (counters are taken modulo 2**32; version 2
+    carries ``ack_freshness``)."""
+    counters = [int(v) & 0xFFFFFFFF for v in s[4:17]]
     try:
-        body = _STATUS.pack(s.sample, s.period_ns, int(s.flags), int(s.faults), *counters)
+        head = (s.sample, s.period_ns, int(s.flags), int(s.faults), *counters)
+        body = _STATUS.pack(*head) if sec is None else _STATUS2.pack(
+            *head, s.ack_freshness, s.auth_failed & 0xFFFFFFFF, s.replayed & 0xFFFFFFFF)
     except (struct.error, OverflowError) as exc:
         raise FrameValueError(f"status cannot be packed: {exc}") from None
-    return _frame(FrameType.STATUS, body, seq, time_ns)
+    return _frame(FrameType.STATUS, body, seq, time_ns, sec)
 
 
-def pack(payload: Payload, seq: int, time_ns: int) -> bytes:
-    """Frame bytes of any payload (dispatch on its class)."""
+def pack(payload: Payload, seq: int, time_ns: int, sec=None) -> bytes:
+    """Frame bytes of any payload (dispatch on its class); ``sec``: version 2."""
     if isinstance(payload, Measurement):
-        return pack_measurement(payload, seq, time_ns)
+        return pack_measurement(payload, seq, time_ns, sec)
     if isinstance(payload, Command):
-        return pack_command(payload, seq, time_ns)
+        return pack_command(payload, seq, time_ns, sec)
     if isinstance(payload, Status):
-        return pack_status(payload, seq, time_ns)
+        return pack_status(payload, seq, time_ns, sec)
     raise TypeError(f"payload must be a Command, Measurement or Status, got "
                     f"{type(payload).__name__}")
 
@@ -301,22 +348,31 @@ def _header(data, offset: int = 0) -> tuple[int, int, int, int, int]:
 
 
 def _body(data, offset: int, version: int, ftype: int, length: int, seq: int,
-          time_ns: int) -> Frame:
-    end = offset + HEADER_SIZE + length
+          time_ns: int, versions: tuple = (VERSION_V1,)) -> Frame:
+    end = offset + frame_size(length, version) - CRC_SIZE
     (crc,) = _CRC.unpack_from(data, end)
     calc = zlib.crc32(bytes(data[offset:end]))
     if crc != calc:
         raise CrcError(f"bad CRC 0x{crc:08X}, computed 0x{calc:08X} (seq {seq})")
-    if version != VERSION:
-        raise VersionError(f"protocol version {version}, this host speaks {VERSION}")
+    if version not in versions:
+        raise VersionError(f"protocol version {version}, this host speaks "
+                           f"{' or '.join(map(str, versions))}")
     try:
         ftype = FrameType(ftype)
     except ValueError:
         raise UnknownFrameTypeError(f"unknown frame type {ftype}") from None
-    if length not in _SIZES[ftype]:
+    sizes = (_SIZES2 if version == VERSION_V2 else _SIZES)[ftype]
+    if length not in sizes:
         raise FrameLengthError(f"{ftype.name.lower()} payload of {length} bytes, expected "
-                               f"{' or '.join(map(str, _SIZES[ftype]))}")
+                               f"{' or '.join(map(str, sizes))}")
     p = offset + HEADER_SIZE
+    sec = None
+    if version == VERSION_V2:
+        q = p + length
+        session, fresh, key_id = SEC_FIELDS.unpack_from(data, q)
+        q += SEC_FIELDS.size
+        sec = SecInfo(session, fresh, key_id, bytes(data[q:q + MAC_SIZE]),
+                      bytes(data[offset:q]))
     if ftype is FrameType.COMMAND:
         ref, mode, flags, _res, value = _COMMAND.unpack_from(data, p)
         payload: Payload = Command(ref, mode, value, flags)
@@ -331,13 +387,16 @@ def _body(data, offset: int, version: int, ftype: int, length: int, seq: int,
             vals = _STATE.unpack_from(data, p + _MEAS.size)
             state, tyre = vals[:7], vals[7]
         payload = Measurement(sample, flags, faults, sa, ba, st, fo, ua, state, tyre)
+    elif version == VERSION_V2:
+        payload = Status(*_STATUS2.unpack_from(data, p))
     else:
         payload = Status(*_STATUS.unpack_from(data, p))
-    return Frame(ftype, seq, time_ns, payload)
+    return Frame(ftype, seq, time_ns, payload, sec)
 
 
-def unpack(data: bytes) -> Frame:
-    """Decode exactly one frame (a UDP datagram).
+def unpack(data: bytes, versions: tuple = (VERSION_V1,)) -> Frame:
+    """Decode exactly one frame (a UDP datagram) of one of ``versions``. A version 2
+    frame's MAC is *not* checked here (:meth:`.secure.SecureLink.check` does).
 
     Raises
     ------
@@ -351,12 +410,12 @@ def unpack(data: bytes) -> Frame:
         raise TruncatedFrameError(f"truncated frame: {n} bytes, a header alone is "
                                   f"{HEADER_SIZE}")
     version, ftype, length, seq, time_ns = _header(data)
-    need = frame_size(length)
+    need = frame_size(length, version)
     if n < need:
         raise TruncatedFrameError(f"truncated frame: {n} of {need} bytes")
     if n > need:
         raise FrameLengthError(f"{n - need} trailing bytes after a {need}-byte frame")
-    return _body(data, 0, version, ftype, length, seq, time_ns)
+    return _body(data, 0, version, ftype, length, seq, time_ns, versions)
 
 
 @dataclass
@@ -394,16 +453,20 @@ class FrameDecoder:
     ----------
     counters : DecodeCounters, optional
         Where errors are counted (a new one by default), e.g. a transport's statistics.
+    versions : tuple of int, optional
+        The protocol versions accepted (default: version 1 only).
 
     Notes
     -----
     After a bad CRC the decoder skips one byte and searches for the next magic, so a frame
     hidden behind a false sync word is still found. A garbage header can hold the stream
-    back by at most ``MAX_PAYLOAD + 20`` bytes.
+    back by at most ``MAX_PAYLOAD + 48`` bytes (a version 2 frame).
     """
 
-    def __init__(self, counters: DecodeCounters | None = None) -> None:
+    def __init__(self, counters: DecodeCounters | None = None,
+                 versions: tuple = (VERSION_V1,)) -> None:
         self.counters = counters if counters is not None else DecodeCounters()
+        self.versions = tuple(versions)
         self._buf = bytearray()
 
     @property
@@ -436,11 +499,11 @@ class FrameDecoder:
                 c.garbage_bytes += 1
                 del buf[:1]
                 continue
-            need = frame_size(length)
+            need = frame_size(length, version)
             if len(buf) < need:
                 return out
             try:
-                frame = _body(buf, 0, version, ftype, length, seq, time_ns)
+                frame = _body(buf, 0, version, ftype, length, seq, time_ns, self.versions)
             except CrcError as exc:
                 c.count(exc)
                 c.garbage_bytes += 1

@@ -2,15 +2,19 @@
 port or a pty), plus a fault injector for tests and bench demonstrations.
 
 * UDP: one datagram is one frame. The host *connects* its socket to the device's address, so
-  datagrams from anyone else are discarded by the kernel; the device answers the address of
-  the last intact frame it received (``learn_peer``), as embedded UDP stacks usually do.
+  datagrams from anyone else are discarded by the kernel. A version 1 device answers the
+  address of the last intact frame it received (``learn_peer``), as embedded UDP stacks
+  usually do; a version 2 device moves its peer (:meth:`UdpTransport.set_peer`) only on a
+  frame that authenticated (:meth:`UdpTransport.recv_from` gives each frame's source).
 * Serial: a byte stream in raw mode (8N1, no flow control, no echo, VMIN = VTIME = 0), read
   with non-blocking ``os.read`` and decoded by :class:`~.protocol.FrameDecoder`, which
   resynchronises on the magic after garbage. pyserial is not needed: the port is an ordinary
   file descriptor configured with :mod:`termios`.
 
-Every transport has ``send(data) -> bool``, ``recv(timeout_s) -> list[Frame]``, ``fileno()``,
-``close()``, ``describe()`` and ``stats`` (:class:`LinkStats`).
+Every transport has ``send(data) -> bool``, ``recv(timeout_s) -> list[Frame]``,
+``recv_from(timeout_s) -> list[(Frame, source)]``, ``fileno()``, ``close()``, ``describe()``
+and ``stats`` (:class:`LinkStats`); ``versions`` says which protocol versions it decodes
+(an intact frame of another version is a version error).
 """
 from __future__ import annotations
 
@@ -24,8 +28,8 @@ import termios
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from .protocol import (HEADER_SIZE, CRC_SIZE, DecodeCounters, Frame, FrameDecoder,
-                       ProtocolError, unpack)
+from .protocol import (HEADER_SIZE, CRC_SIZE, VERSION_V1, DecodeCounters, Frame,
+                       FrameDecoder, ProtocolError, unpack)
 
 __all__ = ["LinkStats", "UdpTransport", "SerialTransport", "PtyPair", "open_pty",
            "set_raw", "FaultSpec", "parse_fault", "FaultInjector", "FAULT_KINDS",
@@ -77,7 +81,9 @@ class UdpTransport:
         Peer to connect to (host side). Without it, ``learn_peer`` makes the transport answer
         whoever sent the last intact frame (device side).
     learn_peer : bool, optional
-        Device side: adopt the source of each intact frame as the peer.
+        Device side: adopt the source of each intact frame as the peer (version 1).
+    versions : tuple of int, optional
+        Protocol versions decoded (default: version 1).
 
     Raises
     ------
@@ -86,8 +92,10 @@ class UdpTransport:
     """
 
     def __init__(self, local: tuple[str, int] = ("127.0.0.1", 0),
-                 remote: tuple[str, int] | None = None, learn_peer: bool = False) -> None:
+                 remote: tuple[str, int] | None = None, learn_peer: bool = False,
+                 versions: tuple = (VERSION_V1,)) -> None:
         self.stats = LinkStats()
+        self.versions = tuple(versions)
         self.learn_peer = learn_peer
         self.peer: tuple[str, int] | None = None
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -142,9 +150,32 @@ class UdpTransport:
         except OSError:
             return False
 
+    def send_to(self, data: bytes, addr) -> bool:
+        """Send one frame to ``addr`` without changing the peer (a device's answer to a
+        frame it did not accept); False when the OS refuses."""
+        if self._connected or addr is None:
+            return False
+        try:
+            self.sock.sendto(data, addr)
+        except OSError as exc:
+            self.stats.os_error("send", exc, True)
+            return False
+        self.stats.frames_tx += 1
+        self.stats.bytes_tx += len(data)
+        return True
+
+    def set_peer(self, addr) -> None:
+        """Send from now on to ``addr`` (a device, after a frame from there authenticated)."""
+        if not self._connected and addr is not None:
+            self.peer = addr
+
     def recv(self, timeout_s: float = 0.0) -> list[Frame]:
         """Intact frames received within ``timeout_s`` [s] (all pending ones; maybe none)."""
-        out: list[Frame] = []
+        return [f for f, _a in self.recv_from(timeout_s)]
+
+    def recv_from(self, timeout_s: float = 0.0) -> list:
+        """Like :meth:`recv`, each frame with its source address ``(host, port)``."""
+        out: list = []
         if not _wait_readable(self.sock.fileno(), timeout_s):
             return out
         st = self.stats
@@ -158,14 +189,14 @@ class UdpTransport:
                 return out
             st.bytes_rx += len(data)
             try:
-                frame = unpack(data)
+                frame = unpack(data, self.versions)
             except ProtocolError as exc:
                 st.count(exc)
                 continue
             st.frames += 1
             if self.learn_peer:
                 self.peer = addr
-            out.append(frame)
+            out.append((frame, addr))
 
     def close(self) -> None:
         self.sock.close()
@@ -212,6 +243,8 @@ class SerialTransport:
         Line speed [baud]; 0 (default) leaves it unchanged (pty, USB CDC-ACM).
     configure : bool, optional
         Put the line in raw mode (default True; a pty master is configured via its slave).
+    versions : tuple of int, optional
+        Protocol versions decoded (default: version 1).
 
     Raises
     ------
@@ -220,11 +253,12 @@ class SerialTransport:
     """
 
     def __init__(self, device: str | None = None, fd: int | None = None, baud: int = 0,
-                 configure: bool = True) -> None:
+                 configure: bool = True, versions: tuple = (VERSION_V1,)) -> None:
         if (device is None) == (fd is None):
             raise TransportError("give exactly one of device or fd")
         self.stats = LinkStats()
-        self.decoder = FrameDecoder(self.stats)
+        self.versions = tuple(versions)
+        self.decoder = FrameDecoder(self.stats, self.versions)
         self.device = device or f"fd {fd}"
         if device is not None:
             try:
@@ -280,6 +314,17 @@ class SerialTransport:
             return self._write(data)
         except OSError:
             return False
+
+    def send_to(self, data: bytes, addr) -> bool:
+        """A serial line has one peer: the same as :meth:`send`."""
+        return self.send(data)
+
+    def set_peer(self, addr) -> None:
+        """A serial line has one peer: nothing to change."""
+
+    def recv_from(self, timeout_s: float = 0.0) -> list:
+        """:meth:`recv`, each frame with source None (a serial line has one peer)."""
+        return [(f, None) for f in self.recv(timeout_s)]
 
     def recv(self, timeout_s: float = 0.0) -> list[Frame]:
         """Intact frames decoded from what arrived within ``timeout_s`` [s]."""
