@@ -21,10 +21,11 @@ import numpy as np
 import pytest
 
 from seat_hardware.protocol import (
-    CMD_PASSIVE, MAGIC, MAX_PAYLOAD, VERSION, BadMagicError, Command,
+    CMD_PASSIVE, MAGIC, MAX_PAYLOAD, VERSION_V1, VERSION_V2, BadMagicError, Command,
     CommandMode, CrcError, Flag, FrameDecoder, FrameLengthError, FrameType, FrameValueError,
     Measurement, ProtocolError, SeqEvent, SequenceTracker, Status, TruncatedFrameError,
     UnknownFrameTypeError, VersionError, pack, seq_diff, unpack)
+from seat_hardware.secure import DEVICE, HOST, Auth, KeyRing, SecureLink, write_key_file
 from seat_hardware.transport import (FaultInjector, SerialTransport, UdpTransport,
                                          open_pty, parse_fault)
 
@@ -41,7 +42,7 @@ def _f32(v: float) -> float:
     return struct.unpack("<f", struct.pack("<f", v))[0]
 
 
-def _raw_frame(ftype: int, body: bytes, version: int = VERSION, seq: int = 0) -> bytes:
+def _raw_frame(ftype: int, body: bytes, version: int = VERSION_V1, seq: int = 0) -> bytes:
     head = struct.pack("<HBBHHQ", MAGIC, version, ftype, len(body), seq, 5)
     return head + body + struct.pack("<I", zlib.crc32(head + body))
 
@@ -72,7 +73,7 @@ def test_round_trip_every_frame_type(payload, size):
 
 def test_layout_is_little_endian_and_crc32_is_zlibs():
     data = pack(CMD, 0x0102, 0x1122334455667788)
-    assert data[:2] == b"\xa7\x5e" and data[2] == VERSION and data[3] == FrameType.COMMAND
+    assert data[:2] == b"\xa7\x5e" and data[2] == VERSION_V1 and data[3] == FrameType.COMMAND
     assert data[4:6] == b"\x10\x00" and data[6:8] == b"\x02\x01"
     assert data[8:16] == bytes.fromhex("8877665544332211")
     assert struct.unpack("<Q", data[16:24])[0] == CMD.ref_sample
@@ -103,8 +104,8 @@ def test_decode_errors_have_one_line_messages():
         (b"\x00" + data[1:], BadMagicError, r"^bad magic 0x5E00, expected 0x5EA7$"),
         (data + b"\x00", FrameLengthError, r"^1 trailing bytes after a 36-byte frame$"),
         (data[:-4] + b"\x00\x00\x00\x00", CrcError, r"^bad CRC 0x00000000, computed 0x"),
-        (_raw_frame(1, data[16:32], version=2), VersionError,
-         r"^protocol version 2, this host speaks 1$"),
+        (_raw_frame(1, data[16:32], version=3), VersionError,
+         r"^protocol version 3, this host speaks 1$"),
         (_raw_frame(9, b"\x00" * 4), UnknownFrameTypeError, r"^unknown frame type 9$"),
         (_raw_frame(1, b"\x00" * 20), FrameLengthError,
          r"^command payload of 20 bytes, expected 16$"),
@@ -116,6 +117,23 @@ def test_decode_errors_have_one_line_messages():
         with pytest.raises(cls, match=match) as exc:
             unpack(raw)
         assert isinstance(exc.value, ValueError) and "\n" not in str(exc.value)
+
+
+def test_a_receiver_refuses_the_version_it_does_not_speak(tmp_path):
+    """A version 2 frame to a version 1 receiver and the other way round: version errors
+    (the CRC of both is intact), never taken for the other layout."""
+    kf = tmp_path / "k"
+    write_key_file(kf)
+    v2 = pack(CMD, 1, 1, SecureLink(KeyRing.from_file(kf), HOST, session=5))
+    assert len(v2) == 36 + 28 and v2[2] == VERSION_V2
+    with pytest.raises(VersionError, match=r"^protocol version 2, this host speaks 1$"):
+        unpack(v2)
+    with pytest.raises(VersionError, match=r"^protocol version 1, this host speaks 2$"):
+        unpack(pack(CMD, 1, 1), (VERSION_V2,))
+    f = unpack(v2, (VERSION_V2,))
+    assert f.payload == CMD._replace(value=_f32(CMD.value))
+    assert (f.sec.session, f.sec.freshness) == (5, 1) and len(f.sec.mac) == 8
+    assert f.sec.signed == v2[:-12]            # the MAC covers every byte before it
 
 
 def test_values_that_cannot_be_packed_are_refused():
@@ -304,10 +322,13 @@ def _wait_log(p, log: Path, pattern: str, timeout: float = 60.0) -> re.Match:
 
 
 class Host:
-    """A minimal host: heartbeats, then a callback answers each measurement."""
+    """A minimal host: heartbeats, then a callback answers each measurement; with ``sec``
+    (a host :class:`SecureLink`) protocol version 2, acting only on frames that pass."""
 
-    def __init__(self, link) -> None:
+    def __init__(self, link, sec: SecureLink | None = None) -> None:
         self.link = link
+        self.sec = sec
+        self.refused = 0
         self.seq = 0
         self.meas: dict[int, Measurement] = {}
         self.status: list[Status] = []
@@ -315,7 +336,7 @@ class Host:
         self.tracker = SequenceTracker()
 
     def send(self, payload) -> None:
-        self.link.send(pack(payload, self.seq, time.monotonic_ns()))
+        self.link.send(pack(payload, self.seq, time.monotonic_ns(), self.sec))
         self.seq += 1
 
     def run(self, answer, timeout_s: float = 60.0) -> None:
@@ -327,6 +348,9 @@ class Host:
                 self.send(Status(period_ns=1_000_000, flags=Flag.HOST_READY))
                 next_hb = now + 0.1
             for f in self.link.recv(0.005):
+                if self.sec is not None and self.sec.check(f) is not Auth.OK:
+                    self.refused += 1
+                    continue
                 self.tracker.update(f.seq)
                 if f.type is FrameType.STATUS:
                     self.status.append(f.payload)
@@ -334,6 +358,8 @@ class Host:
                         self.send(Status(period_ns=1_000_000))   # acknowledge: not ready
                         return
                 elif f.type is FrameType.MEASUREMENT:
+                    if self.sec is not None:
+                        self.sec.locked = True
                     m = f.payload
                     self.meas[m.sample] = m
                     for cmd in answer(m):
@@ -355,11 +381,15 @@ def test_emulator_physics_road_commands_and_watchdog(tmp_path):
     from seat_sim.params import TABLE1
 
     summary = tmp_path / "summary.json"
+    kf = tmp_path / "device.key"
+    write_key_file(kf)
     p, log = _start(tmp_path, "emu", "--port", "0", "--road-class", "C", "--seed", "4",
                     "--speed", "72", "--duration-s", "1.4", "--watchdog-ms", "50",
-                    "--summary", str(summary))
+                    "--summary", str(summary), "--key-file", str(kf))
     port = int(_wait_log(p, log, r"listening on udp 127\.0\.0\.1:(\d+)").group(1))
-    host = Host(UdpTransport(("127.0.0.1", 0), ("127.0.0.1", port)))
+    assert "protocol version 2, key " in log.read_text() and "WARNING" not in log.read_text()
+    host = Host(UdpTransport(("127.0.0.1", 0), ("127.0.0.1", port), versions=(VERSION_V2,)),
+                SecureLink(KeyRing.from_file(kf), HOST))
 
     def answer(m):
         k = m.sample
@@ -457,6 +487,9 @@ def test_emulator_physics_road_commands_and_watchdog(tmp_path):
     s = json.loads(summary.read_text())
     assert s["cmd_nan"] >= 100 and s["cmd_foreign"] >= 100 and s["saturated"] >= 100
     assert s["watchdog_trips"] == final.watchdog_trips and s["steps"] == 1400
+    # version 2: the host's first heartbeat (no session yet) was refused and answered
+    assert s["protocol_version"] == 2 and s["replayed"] == 1 and s["auth_failed"] == 0
+    assert host.refused == 0 and kf.read_text().strip() not in log.read_text()
 
 
 @pytest.mark.slow
@@ -466,8 +499,9 @@ def test_emulator_on_a_pty_with_garbage_and_corruption(tmp_path):
     link = tmp_path / "seat_tty"
     p, log = _start(tmp_path, "emu_pty", "--transport", "pty", "--pty-link", str(link),
                     "--duration-s", "0.8", "--no-state", "--fault", "garbage:0.2:0:0.4",
-                    "--fault", "corrupt:0.1:0.4")
+                    "--fault", "corrupt:0.1:0.4", "--insecure-link")
     path = _wait_log(p, log, r"pty: (\S+)").group(1)
+    assert "WARNING: insecure link: protocol version 1" in log.read_text()
     assert os.path.realpath(link) == path
     rx = SerialTransport(str(link))
     host = Host(rx)
@@ -503,12 +537,20 @@ def test_emulator_on_a_pty_with_garbage_and_corruption(tmp_path):
 
 
 @pytest.mark.slow
-def test_emulator_refuses_bad_arguments_with_one_line():
-    cases = [(["--plant", "m1=-3"], "parameter m1"),
-             (["--transport", "serial", "--device", "/nonexistent/tty"],
+def test_emulator_refuses_bad_arguments_with_one_line(tmp_path):
+    loose = tmp_path / "loose.key"
+    write_key_file(loose)
+    os.chmod(loose, 0o644)
+    v1 = "--insecure-link"
+    cases = [(["--plant", "m1=-3", v1], "parameter m1"),
+             (["--transport", "serial", "--device", "/nonexistent/tty", v1],
               "cannot open serial device '/nonexistent/tty'"),
-             (["--fault", "drop:7"], "probability must be in [0, 1]"),
-             (["--road-class", "Q"], "unknown road class 'Q'")]
+             (["--fault", "drop:7", v1], "probability must be in [0, 1]"),
+             (["--road-class", "Q", v1], "unknown road class 'Q'"),
+             ([], "--key-file is required"),
+             (["--key-file", str(loose)], f"key file {loose}: mode 0644 lets group or others"),
+             (["--key-file", str(tmp_path / "none")], "no such file (make one with `seatstack "
+              "keygen")]
     procs = [subprocess.Popen([*EMULATOR, *args], stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True) for args, _ in cases]
     for p, (args, match) in zip(procs, cases):

@@ -38,6 +38,16 @@ than the wait is stepped past at full speed, u = 0 after ``--watchdog-ms`` of de
 Fault injection (``--fault KIND:PROB[:START_S[:END_S]]``, repeatable) damages frames the
 emulator sends, between two sample times: drop, corrupt, reorder, garbage.
 
+The link speaks protocol version 2 (:mod:`.secure`) with the key(s) of ``--key-file``: a
+frame whose MAC fails is counted ``auth_failed``, one that is authentic but not fresh (of
+another session, or not newer than the last accepted) ``replayed``; neither is applied,
+neither moves the address it sends to, and the watchdog counts from the newest *accepted*
+command. An authentic frame it refuses is answered with one status frame (at most 10 per
+second) to its sender, so that a host that restarted learns the session and where its
+counter stands. ``--insecure-link`` speaks version 1 instead (no authentication; a warning
+at start). ``--record PATH`` writes the device's own record of each step (k, u applied,
+reason code) as a ``.npy`` array at exit.
+
 Exit codes: 0 end of drive or SIGINT/SIGTERM; 2 bad arguments; 3 no host within
 ``--wait-host-s``.
 """
@@ -64,8 +74,10 @@ from seat_sim.device import SeatDevice
 from seat_sim.kernels import warm_up
 from seat_sim.params import PARAM_UNITS, TABLE1
 
-from .protocol import (CMD_PASSIVE, CommandMode, Fault, Flag, FrameType, Measurement,
-                       SequenceTracker, SeqEvent, Status, pack_measurement, pack_status)
+from .protocol import (CMD_PASSIVE, VERSION_V1, VERSION_V2, CommandMode, Fault, Flag,
+                       FrameType, Measurement, SequenceTracker, SeqEvent, Status,
+                       pack_measurement, pack_status)
+from .secure import DEVICE, Auth, KeyRing, SecureLink
 from .transport import (DEFAULT_PORT, FaultInjector, SerialTransport, TransportError,
                         UdpTransport, open_pty, parse_fault)
 
@@ -73,6 +85,19 @@ __all__ = ["EmulatorConfig", "Emulator", "parse_args", "main"]
 
 _ROAD_CHUNK = 100        # road samples computed at a time
 _STATUS_PERIOD_S = 0.1   # status frames at 10 Hz (and at once on a change)
+_ANSWER_PERIOD_S = 0.1   # at most one answer per this time to frames it refused [s]
+INSECURE_WARNING = ("insecure link: protocol version 1, frames are not authenticated; "
+                    "anyone who can send to this link can command the actuator")
+
+
+class _KeySeal:
+    """Seal with one key id of a SecureLink (the answer to a host using another key)."""
+
+    def __init__(self, sec: SecureLink, kid: int) -> None:
+        self.sec, self.kid = sec, kid
+
+    def seal(self, data: bytes) -> bytes:
+        return self.sec.seal(data, self.kid)
 
 
 @dataclass
@@ -111,6 +136,9 @@ class EmulatorConfig:
     summary: str = ""                 # write the final counters to this JSON file
     lockstep: bool = False            # device time advances when the answer arrives
     lockstep_wait_s: float = 30.0     # lockstep: wait this long for an answer [s]
+    key_file: str = ""                # protocol version 2: the device's key(s)
+    insecure_link: bool = False       # protocol version 1: no authentication
+    record: str = ""                  # write the device's record of each step here (.npy)
 
 
 def _log(msg: str) -> None:
@@ -167,6 +195,17 @@ class Emulator:
         self._road = np.zeros(0)
         self._road_k0 = 0
         self._pty = None
+        if cfg.insecure_link:
+            self.sec = None
+        elif not cfg.key_file:
+            raise ValueError("--key-file is required: protocol version 2 authenticates every "
+                             "frame (make a key with `seatstack keygen PATH`; --insecure-link "
+                             "speaks the unauthenticated version 1)")
+        else:
+            self.sec = SecureLink(KeyRing.from_file(cfg.key_file), DEVICE)
+        self.versions = (VERSION_V1,) if self.sec is None else (VERSION_V2,)
+        self._next_answer = 0.0
+        self._record: list = []
         self.link = self._open_link()
         self.tx = FaultInjector(self.link, cfg.faults, cfg.fault_seed) if cfg.faults \
             else self.link
@@ -190,15 +229,16 @@ class Emulator:
     # ------------------------------------------------------------------ link
     def _open_link(self):
         cfg = self.cfg
+        v = self.versions
         if cfg.transport == "udp":
-            link = UdpTransport((cfg.host, cfg.port), learn_peer=True)
+            link = UdpTransport((cfg.host, cfg.port), learn_peer=self.sec is None, versions=v)
         elif cfg.transport == "serial":
             if not cfg.device:
                 raise ValueError("--device is required with --transport serial")
-            link = SerialTransport(cfg.device, baud=cfg.baud)
+            link = SerialTransport(cfg.device, baud=cfg.baud, versions=v)
         elif cfg.transport == "pty":
             self._pty = open_pty(cfg.pty_link or None)
-            link = SerialTransport(fd=self._pty.master, configure=False)
+            link = SerialTransport(fd=self._pty.master, configure=False, versions=v)
             link.device = self._pty.path
         else:
             raise ValueError(f"--transport must be udp, serial or pty, got {cfg.transport!r}")
@@ -225,8 +265,15 @@ class Emulator:
 
     # ------------------------------------------------------------------ frames in
     def _drain(self, timeout_s: float = 0.0) -> None:
-        frames = self.link.recv(timeout_s)
-        for f in frames:
+        sec = self.sec
+        for f, addr in self.link.recv_from(timeout_s):
+            if sec is not None:
+                r = sec.check(f)
+                if r is not Auth.OK:
+                    if r is Auth.REPLAYED:
+                        self._answer(addr, f.sec.key_id)
+                    continue                 # never applied, never moves the peer
+                self.link.set_peer(addr)     # only an authenticated frame does
             ev, _n = self.host_seq.update(f.seq)
             if ev in (SeqEvent.LATE, SeqEvent.DUPLICATE):
                 continue
@@ -271,19 +318,35 @@ class Emulator:
             f |= Flag.DRIVE_COMPLETE
         return int(f)
 
-    def _send_status(self) -> None:
+    def _status(self) -> Status:
         st = self.link.stats
         hs = self.host_seq
         c = self.c
-        s = Status(self.k, self.dt_ns, self.flags(), self._faults_latched,
-                   c["fail_passive_events"], st.frames, st.frames_tx, st.crc_errors,
-                   st.bad_frames + st.version_errors, hs.lost, hs.reordered,
-                   c["steps"] - c["missed_steps"], c["missed_steps"], c["passive_steps"],
-                   c["cmd_clamped"], c["overruns"], c["cmd_rejected"])
+        sec = self.sec
+        return Status(self.k, self.dt_ns, self.flags(), self._faults_latched,
+                      c["fail_passive_events"], st.frames, st.frames_tx, st.crc_errors,
+                      st.bad_frames + st.version_errors, hs.lost, hs.reordered,
+                      c["steps"] - c["missed_steps"], c["missed_steps"], c["passive_steps"],
+                      c["cmd_clamped"], c["overruns"], c["cmd_rejected"],
+                      *((sec.rx_fresh, sec.auth_failed, sec.replayed) if sec else ()))
+
+    def _send_status(self) -> None:
+        s = self._status()
         self._faults_latched &= ~int(Fault.OVERRUN)
         self.tx.now_s = self.k * self.dt_s
-        self.tx.send(pack_status(s, self._next_seq(), time.monotonic_ns()))
-        c["status_tx"] += 1
+        self.tx.send(pack_status(s, self._next_seq(), time.monotonic_ns(), self.sec))
+        self.c["status_tx"] += 1
+
+    def _answer(self, addr, kid: int) -> None:
+        """One status frame to the sender of an authentic frame that was refused (a host
+        that restarted learns the session and ``ack_freshness``), at most 10 per second."""
+        now = time.monotonic()
+        if now < self._next_answer:
+            return
+        self._next_answer = now + _ANSWER_PERIOD_S
+        data = pack_status(self._status(), self._next_seq(), time.monotonic_ns(),
+                           _KeySeal(self.sec, kid))
+        self.link.send_to(data, addr)
 
     def _send_measurement(self, k: int, u_applied: float) -> None:
         cfg = self.cfg
@@ -302,14 +365,16 @@ class Emulator:
             (x[0], x[1], x[2], x[3], x[4], x[5], x[6]) if cfg.state_block else None,
             tyre if cfg.state_block else None)
         self.tx.now_s = k * self.dt_s
-        self.tx.send(pack_measurement(m, self._next_seq(), time.monotonic_ns()))
+        self.tx.send(pack_measurement(m, self._next_seq(), time.monotonic_ns(), self.sec))
         self.c["measurements_tx"] += 1
 
     # ------------------------------------------------------------------ the step
     def _step(self, k: int) -> float:
         """Step k -> k+1 with the command the device rules select (fresh, held, or 0 by
         the watchdog); returns the u applied [-]."""
-        u, _why, _age = self.device.step(k, self.zeta(k))
+        u, why, _age = self.device.step(k, self.zeta(k))
+        if self.cfg.record:
+            self._record.append((k, u, why))
         r = self.rules
         if r.timed_out and not self.tripped:
             self._tripped_at = (k, r.j)
@@ -342,6 +407,10 @@ class Emulator:
         cfg = self.cfg
         warm_up()
         self.zeta(0)
+        if self.sec is None:
+            _log("WARNING: " + INSECURE_WARNING)
+        else:
+            _log(f"protocol version 2, {self.sec.ring.describe()}")
         _log(f"listening on {self.link.describe()}; road "
              f"{self.road.describe()} at {cfg.speed_kmh:g} km/h; dt {self.dt_s * 1e3:g} ms; "
              f"watchdog {self.wd_steps} ticks; force limit {self.u_limit * self.params.ka:g} N")
@@ -477,6 +546,9 @@ class Emulator:
                    link=self.link.describe())
         if isinstance(self.tx, FaultInjector):
             out["injected"] = dict(self.tx.injected)
+        out["protocol_version"] = self.versions[0]
+        if self.sec is not None:
+            out.update(self.sec.counters())
         return out
 
     def _close(self) -> None:
@@ -485,6 +557,8 @@ class Emulator:
         if self.cfg.summary:
             with open(self.cfg.summary, "w") as fh:
                 json.dump(s, fh, indent=1, sort_keys=True)
+        if self.cfg.record:
+            np.save(self.cfg.record, np.array(self._record, dtype=float).reshape(-1, 3))
         self.link.close()
         if self._pty is not None:
             os.close(self._pty.slave)
@@ -529,7 +603,7 @@ def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
     """Command line -> :class:`EmulatorConfig` (``--help`` lists every option)."""
     d = EmulatorConfig()
     p = _Parser(prog="python -m seat_hardware.emulator",
-                description="Seat actuator controller emulator (protocol v1, no ROS).")
+                description="Seat actuator controller emulator (protocol v2, no ROS).")
     a = p.add_argument
     a("--transport", choices=("udp", "serial", "pty"), default=d.transport)
     a("--host", default=d.host, help="udp: address to bind [127.0.0.1]")
@@ -580,6 +654,14 @@ def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
       help="lockstep: step on without the answer after this long, in s (longer than the "
            "host's own flow-control waits: the driver lets its readers catch up every 250 "
            "samples, up to 20 s) [30]")
+    a("--key-file", default=d.key_file,
+      help="the device's key file (one key, or two during a rotation; mode 0600; "
+           "`seatstack keygen PATH` makes one): protocol version 2")
+    a("--insecure-link", action="store_true",
+      help="speak protocol version 1: no authentication, anyone who reaches the link can "
+           "command the actuator (warned at start)")
+    a("--record", default=d.record,
+      help="write the device's record of each step (k, u applied, reason) to this .npy")
     ns = p.parse_args(argv)
     values = vars(ns)
     values["plant"] = dict(values["plant"])
