@@ -1,7 +1,8 @@
 """The driver's link state machine without ROS (seat_hardware.session): a real UDP socket
 pair, a device side written here with the protocol module, and a recording port in place of
 the node. Each test drives the session by hand (no threads) and checks what it sent on the
-wire and what it asked the node to publish."""
+wire and what it asked the node to publish, in protocol version 1 (``insecure_link``) and
+version 2 (the device end seals and checks with its own :class:`SecureLink`)."""
 from __future__ import annotations
 
 import time
@@ -10,8 +11,9 @@ import pytest
 
 from seat_common.interfaces import (APPLIED_FRESH, APPLIED_HELD, APPLIED_INACTIVE,
                                     APPLIED_PASSIVE, CMD_NOTICE_PASSIVE)
-from seat_hardware.protocol import (CMD_PASSIVE, CommandMode, Flag, FrameType, Measurement,
-                                    Status, pack)
+from seat_hardware.protocol import (CMD_PASSIVE, VERSION_V1, VERSION_V2, CommandMode, Flag,
+                                    FrameType, Measurement, Status, pack)
+from seat_hardware.secure import DEVICE, Auth, KeyRing, SecureLink, write_key_file
 from seat_hardware.session import ERROR, SESSION_PARAMS, HostSession, LinkQuality
 from seat_hardware.transport import UdpTransport
 from seat_sim.params import TABLE1
@@ -52,6 +54,9 @@ class Port:
     def error(self, msg):
         self.infos.append(msg)
 
+    def warn(self, msg):
+        self.infos.append("WARN " + msg)
+
     def device_found(self, emulated):
         self.emulated = emulated
 
@@ -63,34 +68,46 @@ class Port:
 
 
 class Device:
-    """A device end: a UDP socket that answers the session's host socket."""
+    """A device end: a UDP socket that answers the session's host socket; with ``sec`` it
+    seals what it sends and keeps only the frames that pass its checks (``refused`` the
+    others)."""
 
-    def __init__(self) -> None:
-        self.link = UdpTransport(("127.0.0.1", 0), learn_peer=True)
+    def __init__(self, sec: SecureLink | None = None) -> None:
+        self.sec = sec
+        v = (VERSION_V1,) if sec is None else (VERSION_V2,)
+        self.link = UdpTransport(("127.0.0.1", 0), learn_peer=True, versions=v)
         self.seq = 0
+        self.refused = []
 
     def send(self, payload) -> None:
-        assert self.link.send(pack(payload, self.seq, 0))
+        assert self.link.send(pack(payload, self.seq, 0, self.sec))
         self.seq = (self.seq + 1) & 0xFFFF
 
     def frames(self, n: int = 1, timeout_s: float = 2.0):
         got, end = [], time.monotonic() + timeout_s
         while len(got) < n and time.monotonic() < end:
-            got += self.link.recv(0.05)
+            for f in self.link.recv(0.05):
+                r = self.sec.check(f) if self.sec is not None else Auth.OK
+                (got if r is Auth.OK else self.refused).append(f)
         return got
 
     def status(self, flags=int(Flag.RUNNING | Flag.EMULATED), period_ns=DT_NS):
-        self.send(Status(0, period_ns, flags))
+        ack = (self.sec.rx_fresh,) if self.sec is not None else ()
+        self.send(Status(0, period_ns, flags, 0, *([0] * 13), *ack))
 
     def meas(self, k, flags=int(Flag.RUNNING | Flag.ACTIVE), u=0.0):
         self.send(Measurement(k, flags, 0, 9.8, 9.8, 0.0, 0.0, u))
 
 
-@pytest.fixture
-def pair():
-    dev = Device()
+@pytest.fixture(params=["v1", "v2"])
+def pair(request, tmp_path):
+    kf = tmp_path / "device.key"
+    write_key_file(kf)
+    v2 = request.param == "v2"
+    dev = Device(SecureLink(KeyRing.from_file(kf), DEVICE) if v2 else None)
     port = Port()
-    s = HostSession(_cfg(port=dev.link.local[1]), port)
+    s = HostSession(_cfg(port=dev.link.local[1], insecure_link=not v2,
+                         key_file=str(kf) if v2 else ""), port)
     s.open()
     yield s, dev, port
     s.close()
@@ -104,11 +121,21 @@ def _receive(s, until, timeout_s=2.0):
     assert until()
 
 
+def _found(s, dev):
+    """The host's first heartbeat reaches the device (version 2: it is refused, being of
+    no session yet, and the device answers with its status)."""
+    s.heartbeat()
+    if dev.sec is None:
+        hb = dev.frames(1)[0]
+        assert hb.type is FrameType.STATUS and not hb.payload.flags & Flag.HOST_READY
+    else:
+        assert dev.frames(1, timeout_s=0.3) == [] and len(dev.refused) == 1
+        assert dev.sec.replayed == 1 and dev.refused[0].sec.session == 0
+
+
 def _started(s, dev, port):
     """Heartbeat -> device found -> active -> HOST_READY -> sample 0 published."""
-    s.heartbeat()
-    hb = dev.frames(1)[0]
-    assert hb.type is FrameType.STATUS and not hb.payload.flags & Flag.HOST_READY
+    _found(s, dev)
     dev.status()
     _receive(s, lambda: s.dev is not None)
     assert port.emulated is True
@@ -129,8 +156,7 @@ def test_bad_parameters_are_refused_in_one_line():
 
 def test_a_measurement_before_host_ready_is_not_published(pair):
     s, dev, port = pair
-    s.heartbeat()
-    dev.frames(1)
+    _found(s, dev)
     dev.status()
     dev.meas(7)
     _receive(s, lambda: s.dev is not None)
@@ -212,8 +238,7 @@ def test_a_device_restart_keeps_the_stamps_increasing(pair):
 
 def test_a_period_mismatch_ends_the_drive_with_exit_code_2(pair):
     s, dev, port = pair
-    s.heartbeat()
-    dev.frames(1)
+    _found(s, dev)
     dev.status(period_ns=2 * DT_NS)
     _receive(s, lambda: s.done)
     assert s.exit_code == 2 and "samples every 2000000 ns" in port.reports[-1][1]
@@ -262,3 +287,85 @@ def test_link_quality_window_counts_and_clears():
     assert q.bad == 3
     q.push(0, 3)
     assert q.bad == 0
+
+
+def test_insecure_link_warns_at_start(pair):
+    s, dev, port = pair
+    warned = [m for m in port.infos if m.startswith("WARN insecure link: protocol version 1")]
+    assert len(warned) == (1 if dev.sec is None else 0)
+    assert s.values()["protocol_version"] == (VERSION_V1 if dev.sec is None else VERSION_V2)
+
+
+def test_without_a_key_file_the_host_refuses_to_start_and_names_keygen():
+    with pytest.raises(ValueError, match=r"parameter key_file is required.*seatstack keygen"):
+        HostSession(_cfg(), Port())
+
+
+@pytest.fixture
+def v2(tmp_path):
+    kf = tmp_path / "device.key"
+    write_key_file(kf)
+    dev = Device(SecureLink(KeyRing.from_file(kf), DEVICE))
+    port = Port()
+    s = HostSession(_cfg(port=dev.link.local[1], key_file=str(kf)), port)
+    s.open()
+    yield s, dev, port, tmp_path
+    s.close()
+    dev.link.close()
+
+
+def test_v2_host_refuses_forged_and_replayed_measurements(v2):
+    s, dev, port, tmp = v2
+    _started(s, dev, port)
+    # a forger with another key: the frame is intact (CRC) but not authentic
+    kf2 = tmp / "other.key"
+    write_key_file(kf2)
+    forger = SecureLink(KeyRing.from_file(kf2), DEVICE, session=dev.sec.session)
+    forger.tx_fresh = dev.sec.tx_fresh + 100
+    dev.link.send(pack(Measurement(1, int(Flag.RUNNING | Flag.ACTIVE), 0, 99.0, 99.0, 0.0,
+                                   0.0, 0.99), dev.seq, 0, forger))
+    # a genuine frame, captured and sent again
+    genuine = pack(Measurement(2, int(Flag.RUNNING | Flag.ACTIVE), 0, 9.8, 9.8, 0.0, 0.0,
+                               0.1), dev.seq, 0, dev.sec)
+    dev.link.send(genuine)
+    dev.seq += 1
+    _receive(s, lambda: s.k == 2)
+    dev.link.send(genuine)
+    s.receive(0.2)
+    assert [k for k, _st, _m in port.samples] == [0, 2]
+    assert all(m.seat_accel_m_s2 != 99.0 for _k, _st, m in port.samples)
+    assert (s.sec.auth_failed, s.sec.replayed) == (1, 1)
+    v = s.values()
+    assert (v["auth_failed"], v["replayed"]) == (1, 1)
+    assert s.health("active")[1] == "running; forged or replayed frames refused and counted"
+    # the forged frame touched nothing: not even the link-quality window or the sequence
+    assert s.quality.bad == 0 and s.seq.lost == 0
+
+
+def test_v2_host_continues_its_counter_above_the_devices_ack(v2):
+    """A second host of the same device session (the first one crashed): the device answers
+    its first heartbeat with its status, whose ack_freshness the new host continues above,
+    so its HOST_READY is fresh and accepted."""
+    s, dev, port, _tmp = v2
+    _started(s, dev, port)
+    for _ in range(5):
+        s.heartbeat()
+    assert len(dev.frames(5)) == 5
+    ack = dev.sec.rx_fresh
+    # the first heartbeat (no session yet) was refused; in the session, the counter began
+    # at the device's ack of 0: HOST_READY was value 1, then these 5
+    assert ack == 6
+    s2 = HostSession(dict(s.cfg), Port())
+    s2.open()
+    try:
+        s2.heartbeat()                 # fresh value 1 of no session: refused, answered
+        assert dev.frames(1, timeout_s=0.3) == []
+        dev.status()
+        _receive(s2, lambda: s2.dev is not None)
+        assert s2.sec.session == dev.sec.session and s2.sec.tx_fresh == ack
+        s2.ready = True
+        s2.heartbeat()
+        hb = dev.frames(1)[0]
+        assert hb.payload.flags & Flag.HOST_READY and hb.sec.freshness == ack + 1
+    finally:
+        s2.close()

@@ -11,12 +11,16 @@
 * each command from the graph: the simulator's acceptance rules (:class:`CommandRules`),
   force limiting, one command frame naming the sample it answers;
 * supervision: the link-quality window (lost, corrupt or reordered frames), a lost link,
-  the device's watchdog and fault bits, and the diagnostics level and message.
+  the device's watchdog and fault bits, and the diagnostics level and message;
+* protocol version 2 (:mod:`.secure`, the default): every frame it sends is sealed with the
+  device's key, and a frame it receives is acted on only if authentic (else counted
+  ``auth_failed``, and it touches nothing, not even the link-quality window) and fresh
+  (else ``replayed``). ``insecure_link`` speaks version 1 (a warning at every start).
 
 The node supplies the few things that need ROS through a *port* (any object with these
 methods): ``publish_sample(k, stamp_ns, m)``, ``publish_applied(stamp_ns, why, age, u)``,
 ``report(level, message)`` (an immediate /diagnostics status), ``info(message)``,
-``error(message)``, ``device_found(emulated)`` (create the publishers the device's kind
+``warn(message)``, ``error(message)``, ``device_found(emulated)`` (create the publishers the device's kind
 needs), ``graph_ready()``, ``flush_readers(timeout_s) -> bool`` (lockstep: True if a reader
 did not catch up) and ``now_ns()`` (the node clock [ns], for the stamps).
 """
@@ -36,12 +40,14 @@ from seat_common.loop import LatencyRing
 from seat_sim.device import CommandRules, sample_of_stamp
 from seat_sim.params import TABLE1
 
-from .protocol import (CMD_PASSIVE, Command, CommandMode, Fault, Flag, FrameType,
-                       SequenceTracker, SeqEvent, Status, pack)
+from .protocol import (CMD_PASSIVE, VERSION_V1, VERSION_V2, Command, CommandMode, Fault,
+                       Flag, FrameType, SequenceTracker, SeqEvent, Status, pack)
+from .secure import HOST, Auth, KeyRing, SecureLink
 from .transport import DEFAULT_PORT, LinkStats, SerialTransport, UdpTransport
 
 __all__ = ["HostSession", "SESSION_PARAMS", "LinkQuality", "open_host_link", "flag_names", "fault_names",
-           "OK", "WARN", "ERROR", "LAT_RING", "HEARTBEAT_S", "LOCKSTEP_FLUSH_EVERY"]
+           "OK", "WARN", "ERROR", "LAT_RING", "HEARTBEAT_S", "LOCKSTEP_FLUSH_EVERY",
+           "INSECURE_WARNING"]
 
 #: diagnostic levels (diagnostic_msgs/DiagnosticStatus values)
 OK, WARN, ERROR = 0, 1, 2
@@ -52,6 +58,9 @@ _LOCKSTEP_FLUSH_S = 20.0  # lockstep: longest wait for the readers to catch up [
 _LOCKSTEP_LINK_S = 5.0    # lockstep: device silence after an answer that is a lost link [s]
 _RESTART_BACK = 1000      # a sample counter this far back: the device restarted
 _OK_FRAME, _BAD_FRAME, _LOST_FRAME, _LATE_FRAME = 0, 1, 2, 3
+INSECURE_WARNING = ("insecure link: protocol version 1, frames are not authenticated; anyone "
+                    "who can reach the link can command the actuator and feed this host "
+                    "measurements")
 
 #: The link's parameters of the driver node (its ROS parameters; the node adds the
 #: lockstep clock, real-time and lifecycle ones).
@@ -104,6 +113,10 @@ SESSION_PARAMS = (
     ParamSpec("publish_raw", False,
               "also publish the measured stroke (seat/stroke) when the device sends its plant "
               "state (without it, seat/stroke is published exactly when it does not)"),
+    ParamSpec("key_file", "", "protocol version 2: path of the device's key file (mode "
+              "0600; `seatstack keygen PATH` makes one); required unless insecure_link"),
+    ParamSpec("insecure_link", False, "speak protocol version 1: no authentication, anyone "
+              "who reaches the link can command the actuator (a WARN at every start)"),
 )
 
 
@@ -119,11 +132,14 @@ def fault_names(faults: int) -> str:
 
 def open_host_link(cfg: dict):
     """The host's transport from the driver's parameters (``transport``, ``host``, ``port``,
-    ``local_port``, ``device``, ``baud``). Raises :class:`~.transport.TransportError` (one line)."""
+    ``local_port``, ``device``, ``baud``, ``insecure_link``). Raises
+    :class:`~.transport.TransportError` (one line)."""
+    v = (VERSION_V1,) if cfg["insecure_link"] else (VERSION_V2,)
     if cfg["transport"] == "udp":
         local = "127.0.0.1" if cfg["host"] in ("127.0.0.1", "localhost") else ""
-        return UdpTransport((local, cfg["local_port"]), (cfg["host"], cfg["port"]))
-    return SerialTransport(cfg["device"], baud=cfg["baud"])
+        return UdpTransport((local, cfg["local_port"]), (cfg["host"], cfg["port"]),
+                            versions=v)
+    return SerialTransport(cfg["device"], baud=cfg["baud"], versions=v)
 
 
 class LinkQuality:
@@ -156,7 +172,8 @@ class HostSession:
     """The driver's link state machine (module docstring). ``cfg`` holds the driver node's
     parameters by name (:data:`SESSION_PARAMS` and ``freeze_gc``); ``link`` is a transport or None (opened by
     :meth:`open`); ``port`` the node's side (module docstring). Raises ValueError (one
-    line) on parameters that contradict each other.
+    line) on parameters that contradict each other, and on a missing or unusable key file
+    (:class:`~.secure.KeyFileError`).
 
     The node's rx thread runs :meth:`run` and its tx thread :meth:`offer` / :meth:`forward`
     and :meth:`heartbeat`; ``running`` (a callable) says whether to go on.
@@ -170,6 +187,15 @@ class HostSession:
             raise ValueError(f"seat_driver: parameter force_limit_n must be <= ka "
                              f"({cfg['ka']:g} N, the force at u = 1), got "
                              f"{cfg['force_limit_n']!r}")
+        self.ring = None
+        if not cfg["insecure_link"]:
+            if not cfg["key_file"]:
+                raise ValueError("seat_driver: parameter key_file is required: protocol "
+                                 "version 2 authenticates every frame with the device's key "
+                                 "(make one with `seatstack keygen PATH` and install it on "
+                                 "the device; insecure_link: true speaks the unauthenticated "
+                                 "version 1)")
+            self.ring = KeyRing.from_file(cfg["key_file"])
         self.cfg = cfg
         self.port = port
         self.dt_s = 1.0 / cfg["rate_hz"]
@@ -209,9 +235,15 @@ class HostSession:
                 else f"serial {cfg['device']}")
 
     def open(self) -> None:
-        """Open the link if it is closed. Raises :class:`~.transport.TransportError`."""
+        """Open the link if it is closed (say which protocol it speaks, a WARN for version
+        1). Raises :class:`~.transport.TransportError`."""
         if self.link is None:
             self.link = open_host_link(self.cfg)
+            if self.ring is None:
+                self.port.warn(INSECURE_WARNING)
+            else:
+                self.port.info(f"protocol version 2 on {self.link.describe()}, "
+                               f"{self.ring.describe()}")
 
     def close(self) -> None:
         """Close the link and forget the device (a new link starts from nothing)."""
@@ -223,6 +255,7 @@ class HostSession:
     def reset(self) -> None:
         """What this host knows of the device and of the drive: nothing (a new link)."""
         self.seq = SequenceTracker()
+        self.sec = SecureLink(self.ring, HOST) if self.ring is not None else None
         self._errors_seen = 0
         self.stamp0_ns = 0
         self.k = -1               # newest published sample
@@ -243,7 +276,7 @@ class HostSession:
         with self._tx_lock:
             s = self._tx_seq
             self._tx_seq = (s + 1) & 0xFFFF
-            return self.link.send(pack(payload, s, time.monotonic_ns()))
+            return self.link.send(pack(payload, s, time.monotonic_ns(), self.sec))
 
     def send_passive(self, k: int) -> None:
         self.send(Command(max(k, 0), CommandMode.FORCE_N, 0.0, CMD_PASSIVE))
@@ -252,11 +285,13 @@ class HostSession:
     def heartbeat(self) -> None:
         """The host's status frame: its counters, and HOST_READY while ready and alive."""
         st = self.link.stats
+        sec = self.sec
         self.send(Status(max(self.k, 0), self.dt_ns, int(Flag.HOST_READY) if self.ready
                          and self.alive else 0, 0, 0, st.frames, st.frames_tx,
                          st.crc_errors, st.bad_frames + st.version_errors, self.seq.lost,
                          self.seq.reordered, self.c["cmd_sent"], 0, 0,
-                         self.c["force_limited"], 0, self.rules.counters["cmd_foreign"]))
+                         self.c["force_limited"], 0, self.rules.counters["cmd_foreign"],
+                         *((sec.rx_fresh, sec.auth_failed, sec.replayed) if sec else ())))
         self.c["heartbeats"] += 1
 
     def go_passive(self) -> None:
@@ -297,7 +332,15 @@ class HostSession:
         if errors != self._errors_seen:
             self.quality.push(_BAD_FRAME, errors - self._errors_seen)
             self._errors_seen = errors
+        sec = self.sec
         for f in frames:
+            if sec is not None and not sec.authentic(f):
+                sec.auth_failed += 1         # forged: it touches nothing
+                continue
+            # an authentic frame not newer than the last accepted one (reordered on the
+            # link, or replayed: the two look the same) is counted ``replayed`` and dropped
+            if sec is not None and sec.fresh(f) is not Auth.OK:
+                continue
             ev, n = self.seq.update(f.seq)
             if ev is SeqEvent.GAP:
                 self.quality.push(_LOST_FRAME, n)
@@ -393,6 +436,8 @@ class HostSession:
         if self.k < 0:
             self.stamp0_ns = port.now_ns() - k * self.dt_ns
             self.rules.restart(k)
+            if self.sec is not None:
+                self.sec.locked = True   # HOST_READY answered: this session only, from now
         elif k <= self.k:
             if self.k - k < _RESTART_BACK:
                 c["stale_samples"] += 1  # older than the newest published: drop
@@ -561,6 +606,11 @@ class HostSession:
                 hw_overruns=d.overruns, hw_cmd_rejected=d.cmd_rejected)
         if latency:
             v.update(self.latency.percentiles_ms())
+        v["protocol_version"] = VERSION_V1 if self.sec is None else VERSION_V2
+        if self.sec is not None:
+            v.update(self.sec.counters(), keys=self.ring.describe())
+            if d is not None:
+                v.update(hw_auth_failed=d.auth_failed, hw_replayed=d.replayed)
         v["sim_time_s"] = max(self.k, 0) * self.dt_s
         return v
 
@@ -607,4 +657,10 @@ class HostSession:
         if (st.crc_errors or q.lost or q.reordered or rc["cmd_nan"] or rc["cmd_foreign"]
                 or self.c["cmd_frame"] or st.bad_frames):
             return WARN, "running; link errors or bad commands counted"
+        sec, d = self.sec, self.dev
+        if sec is None:
+            return WARN, "running; " + INSECURE_WARNING
+        if sec.auth_failed or sec.replayed or (d is not None and (d.auth_failed
+                                                                   or d.replayed)):
+            return WARN, "running; forged or replayed frames refused and counted"
         return OK, "running"

@@ -142,6 +142,9 @@ class DriverNode(ManagedNode):
     def info(self, msg: str) -> None:
         self.get_logger().info(msg)
 
+    def warn(self, msg: str) -> None:
+        self.get_logger().warn(msg)
+
     def error(self, msg: str) -> None:
         self.get_logger().error(msg)
 
