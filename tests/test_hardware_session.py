@@ -369,3 +369,30 @@ def test_v2_host_continues_its_counter_above_the_devices_ack(v2):
         assert hb.payload.flags & Flag.HOST_READY and hb.sec.freshness == ack + 1
     finally:
         s2.close()
+
+
+def test_v2_a_device_restart_is_a_new_session_learnt_after_a_lost_link(v2):
+    """A device that restarts draws a new challenge: the host, locked to the old session,
+    refuses its frames until the link counts as lost; then it learns the new session from
+    the device's answer, and its HOST_READY of that session starts the device again."""
+    s, dev, port, _tmp = v2
+    _started(s, dev, port)
+    old = dev.sec.session
+    dev.sec = SecureLink(dev.sec.ring, DEVICE)            # the restart
+    assert dev.sec.session != old
+    dev.status()
+    dev.meas(3)
+    s.receive(0.2)
+    assert s.sec.session == old and s.k == 0 and s.sec.replayed == 2
+    s.last_meas = time.monotonic() - 1.0
+    s.check_link(time.monotonic())                        # lost: commands passive
+    assert s.link_lost and not s.sec.locked
+    assert dev.frames(1, timeout_s=0.3) == []             # of the old session: refused
+    dev.status()
+    _receive(s, lambda: s.sec.session == dev.sec.session)
+    s.heartbeat()
+    hb = dev.frames(1)[0]
+    assert hb.payload.flags & Flag.HOST_READY and hb.sec.session == dev.sec.session
+    dev.meas(3)
+    _receive(s, lambda: s.k == 3)
+    assert s.sec.locked

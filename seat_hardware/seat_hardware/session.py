@@ -349,6 +349,8 @@ class HostSession:
                 continue             # older than what we have: never processed
             self.quality.push(_OK_FRAME)
             if f.type is FrameType.MEASUREMENT:
+                if sec is not None:
+                    sec.locked = True    # the device runs this session: only it, from now
                 self.on_measurement(f.payload, now)
             elif f.type is FrameType.STATUS:
                 self.on_status(f.payload)
@@ -436,8 +438,6 @@ class HostSession:
         if self.k < 0:
             self.stamp0_ns = port.now_ns() - k * self.dt_ns
             self.rules.restart(k)
-            if self.sec is not None:
-                self.sec.locked = True   # HOST_READY answered: this session only, from now
         elif k <= self.k:
             if self.k - k < _RESTART_BACK:
                 c["stale_samples"] += 1  # older than the newest published: drop
@@ -519,6 +519,8 @@ class HostSession:
                 if not self.link_lost:
                     self.link_lost = True
                     self.c["link_lost_events"] += 1
+                    if self.sec is not None:
+                        self.sec.locked = False  # a device that restarted has a new session
                     self.port.report(
                         ERROR, f"link lost: no measurement from {self.link.describe()} for "
                         f"{age * 1e3:.0f} ms; commanding passive (u = 0)")
