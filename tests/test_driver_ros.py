@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import signal
 import subprocess
@@ -36,6 +37,7 @@ import yaml
 from seat_common.interfaces import APPLIED_PASSIVE
 from seat_sim.params import GRAVITY_M_S2, TABLE1
 from seat_analysis.extract import load_run
+from seat_hardware.secure import write_key_file
 
 pytestmark = pytest.mark.ros
 
@@ -58,6 +60,13 @@ SIM_TOPICS = {
     "/bus/tyre_force": "geometry_msgs/msg/WrenchStamped",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
 }
+
+
+def _key(tmp: Path) -> str:
+    """A new device key file (mode 0600) for the emulator and the driver."""
+    path = tmp / "device.key"
+    write_key_file(path)
+    return str(path)
 
 
 def _log(tmp: Path, name: str):
@@ -127,7 +136,8 @@ def udp_drive(tmp_path_factory):
     procs = ProcessGroup()
     try:
         faults = [f"--fault={kind}:0.3:{t0}:{t1}" for kind, t0, t1 in PHASES]
-        emu = procs.python("-m", "seat_hardware.emulator", "--port", "0",
+        key = _key(tmp)
+        emu = procs.python("-m", "seat_hardware.emulator", "--port", "0", "--key-file", key,
                            "--rate-hz", str(RATE_HZ), "--watchdog-ms", str(TIMEOUT_S * 1e3),
                            "--road-class", "C", "--seed", "1", "--speed", "60",
                            *faults, "--fault-seed", "2", stdout=_log(tmp, "emulator"),
@@ -136,7 +146,7 @@ def udp_drive(tmp_path_factory):
                              emu).group(1))
         topics = [f"{t}:{ty}" for t, ty in SIM_TOPICS.items()]
         driver = {"port": port, "rate_hz": RATE_HZ, "command_timeout_s": TIMEOUT_S,
-                  "link_timeout_s": 0.2, "link_window_frames": 100}
+                  "link_timeout_s": 0.2, "link_window_frames": 100, "key_file": key}
         pf = _params(tmp, driver, {"controller": "lqr", "state_timeout_s": TIMEOUT_S},
                      topics)
         g = _start_graph(procs, tmp, pf)
@@ -327,7 +337,8 @@ def test_serial_pty_drive_without_plant_state(tmp_path, procs):
     and controller), so that the recorder keeps every sample by design: the driver lets its
     reliable readers catch up every 250 samples and at the end."""
     tty = tmp_path / "seat_tty"
-    emu = procs.python("-m", "seat_hardware.emulator", "--transport", "pty",
+    key = _key(tmp_path)
+    emu = procs.python("-m", "seat_hardware.emulator", "--transport", "pty", "--key-file", key,
                        "--pty-link", str(tty), "--duration-s", "2.0", "--no-state",
                        "--lockstep", "--fault", "garbage:0.1",
                        stdout=_log(tmp_path, "emulator"), stderr=subprocess.STDOUT)
@@ -335,7 +346,7 @@ def test_serial_pty_drive_without_plant_state(tmp_path, procs):
     topics = [f"{t}:{ty}" for t, ty in SIM_TOPICS.items()] + [
         "/seat/stroke:sensor_msgs/msg/JointState", "/bus/floor_imu:sensor_msgs/msg/Imu"]
     pf = _params(tmp_path, {"transport": "serial", "device": str(tty), "publish_raw": True,
-                            "lockstep": True},
+                            "lockstep": True, "key_file": key},
                  {"controller": "passive", "lockstep": True}, topics)
     g = _start_graph(procs, tmp_path, pf)
     assert g["driver"].wait(timeout=180) == 0, (tmp_path / "driver.log").read_text()
@@ -369,19 +380,32 @@ def test_serial_pty_drive_without_plant_state(tmp_path, procs):
     assert "reports the end of the drive" in (tmp_path / "driver.log").read_text()
 
 
+V1 = ["-p", "insecure_link:=true"]
+
+
 @pytest.mark.parametrize("args,match", [
     (["-p", "transport:=can"], "parameter transport must be one of udp, serial"),
     (["-p", "transport:=serial"], "parameter device must name the serial device"),
-    (["-p", "transport:=serial", "-p", "device:=/nonexistent/tty"],
+    (["-p", "transport:=serial", "-p", "device:=/nonexistent/tty", *V1],
      "cannot open serial device '/nonexistent/tty'"),
     (["-p", "force_limit_n:=900.0"], "parameter force_limit_n must be <= ka"),
     (["-p", "prot:=5"], "unknown parameter 'prot'"),
+    ([], "parameter key_file is required"),                 # and it names seatstack keygen
+    (["-p", "key_file:=/nonexistent/device.key"], "no such file (make one with `seatstack "
+     "keygen /nonexistent/device.key`"),
+    (["-p", "key_file:=LOOSE"], "mode 0644 lets group or others read or write it; refused"),
 ])
-def test_bad_driver_parameters_are_one_line_errors(procs, args, match):
+def test_bad_driver_parameters_are_one_line_errors(procs, tmp_path, args, match):
+    loose = Path(_key(tmp_path))
+    os.chmod(loose, 0o644)
+    args = [a.replace("LOOSE", str(loose)) for a in args]
     p = procs.python("-m", "seat_hardware.nodes.driver_node", "--ros-args", *args)
     assert p.wait(timeout=60) == 2
     err = p.stderr.read().strip().splitlines()
     assert len(err) == 1 and err[0].startswith("ERROR:") and match in err[0], err
+    if not args:
+        assert "seatstack keygen" in err[0]
+    assert loose.read_text().strip() not in p.stdout.read() + "\n".join(err)
 
 
 def test_the_managed_driver_moves_the_seat_only_while_active(tmp_path, procs):
@@ -394,14 +418,17 @@ def test_the_managed_driver_moves_the_seat_only_while_active(tmp_path, procs):
     from lifecycle_client import AppliedRecord, transition
     from seat_common.interfaces import APPLIED_FRESH, APPLIED_INACTIVE
     from seatstack.commands._graph_client import client
+    key = _key(tmp_path)
     emu = procs.python("-m", "seat_hardware.emulator", "--port", "0", "--rate-hz",
                        str(RATE_HZ), "--watchdog-ms", str(TIMEOUT_S * 1e3), "--road-class",
                        "C", "--seed", "1", "--speed", "60", "--wait-host-s", "600",
+                       "--key-file", key,
                        stdout=_log(tmp_path, "emulator"), stderr=subprocess.STDOUT)
     port = int(_wait_for(tmp_path / "emulator.log", r"listening on udp 127\.0\.0\.1:(\d+)",
                          emu).group(1))
     driver = {"port": port, "rate_hz": RATE_HZ, "command_timeout_s": TIMEOUT_S,
-              "link_timeout_s": 0.2, "autostart": False, "min_subscribers": 0}
+              "link_timeout_s": 0.2, "autostart": False, "min_subscribers": 0,
+              "key_file": key}
     pf = _params(tmp_path, driver, {"controller": "lqr", "state_timeout_s": TIMEOUT_S},
                  ["/seat/applied:geometry_msgs/msg/Vector3Stamped"])
     common = ["--ros-args", "--params-file", str(pf)]

@@ -181,3 +181,35 @@ def test_key_id_is_not_the_key():
     k = bytes(range(32))
     assert key_id(k) == int.from_bytes(
         hashlib.sha256(b"seatstack key id" + k).digest()[:4], "little")
+
+
+def test_a_reordered_frame_is_late_a_repeated_one_replayed(keyfile):
+    """The anti-replay window: below the newest value, a value never seen is LATE (a reorder
+    on the link), one seen before or older than the window REPLAYED."""
+    host, dev = _pair(keyfile)
+    frames = [unpack(pack(CMD._replace(ref_sample=k), k, 0, host), V2) for k in range(100)]
+    got = [dev.check(frames[i]) for i in (0, 2, 1, 1, 99, 36, 35, 2)]
+    assert got == [Auth.OK, Auth.OK, Auth.LATE, Auth.REPLAYED, Auth.OK, Auth.LATE,
+                   Auth.REPLAYED, Auth.REPLAYED]
+    # frames[k] has freshness k + 1: frames[36] is 63 below the newest (100), inside the
+    # window; frames[35] is 64 below, outside it
+    assert (dev.late, dev.replayed, dev.accepted) == (2, 3, 3)
+
+
+@pytest.mark.slow
+def test_seatstack_keygen_writes_0600_and_prints_the_id_not_the_key(tmp_path):
+    import subprocess
+    import sys
+    path = tmp_path / "seat.key"
+    cmd = [sys.executable, "-m", "seatstack.cli", "keygen", str(path)]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    (key,) = load_keys(path)
+    assert os.stat(path).st_mode & 0o777 == 0o600
+    assert p.stdout.startswith(f"wrote key {key_id(key):08x} to {path} (mode 0600)")
+    assert key.hex() not in p.stdout + p.stderr
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    err = again.stderr.strip().splitlines()
+    assert again.returncode == 2 and len(err) == 1
+    assert err[0] == f"ERROR: key file {path}: exists; refusing to replace a key (--force)"
+    assert load_keys(path) == (key,)

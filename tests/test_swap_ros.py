@@ -85,6 +85,19 @@ def test_same_commands_and_comfort(both):
     assert abs(diff) <= 1e-3
 
 
+def test_the_driver_run_speaks_protocol_v2_with_a_key_of_its_own(both):
+    """``seatstack run --plant driver`` made a key for the emulator it started: both ends
+    spoke version 2 under it, the key is gone after the run and in no log or params file."""
+    d = both["driver_dir"]
+    emu = (d / "logs" / "emulator.log").read_text()
+    drv = (d / "logs" / "seat_driver.log").read_text()
+    assert "protocol version 2, key " in emu and "WARNING" not in emu
+    assert "protocol version 2 on udp" in drv and "insecure" not in drv
+    key_file = [ln for ln in (d / "params.yaml").read_text().splitlines() if "key_file" in ln]
+    assert key_file == [f"    key_file: {d / 'link.key'}"]
+    assert not (d / "link.key").exists()
+
+
 def test_emulator_gets_the_drive_and_the_drivers_priority():
     """--plant driver: the emulator drives the same road and plant, at the driver's priority
     (one above it measured worse here: more held commands)."""

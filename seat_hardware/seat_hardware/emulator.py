@@ -40,9 +40,10 @@ emulator sends, between two sample times: drop, corrupt, reorder, garbage.
 
 The link speaks protocol version 2 (:mod:`.secure`) with the key(s) of ``--key-file``: a
 frame whose MAC fails is counted ``auth_failed``, one that is authentic but not fresh (of
-another session, or not newer than the last accepted) ``replayed``; neither is applied,
-neither moves the address it sends to, and the watchdog counts from the newest *accepted*
-command. An authentic frame it refuses is answered with one status frame (at most 10 per
+another session, seen before, or older than the 64-value window) ``replayed``; neither is
+applied, neither moves the address it sends to, and the watchdog counts from the newest
+*accepted* command. An authentic frame older than the newest but never seen was reordered
+on the link: counted as such, not applied. An authentic frame it refuses is answered with one status frame (at most 10 per
 second) to its sender, so that a host that restarted learns the session and where its
 counter stands. ``--insecure-link`` speaks version 1 instead (no authentication; a warning
 at start). ``--record PATH`` writes the device's own record of each step (k, u applied,
@@ -269,14 +270,17 @@ class Emulator:
         for f, addr in self.link.recv_from(timeout_s):
             if sec is not None:
                 r = sec.check(f)
-                if r is not Auth.OK:
+                if r is Auth.AUTH_FAILED or r is Auth.REPLAYED:
                     if r is Auth.REPLAYED:
                         self._answer(addr, f.sec.key_id)
                     continue                 # never applied, never moves the peer
-                self.link.set_peer(addr)     # only an authenticated frame does
+                if r is Auth.OK:
+                    self.link.set_peer(addr)     # only the newest authentic frame does
+            else:
+                r = None
             ev, _n = self.host_seq.update(f.seq)
-            if ev in (SeqEvent.LATE, SeqEvent.DUPLICATE):
-                continue
+            if ev in (SeqEvent.LATE, SeqEvent.DUPLICATE) or r is Auth.LATE:
+                continue                     # reordered: older than what it has
             if f.type is FrameType.COMMAND:
                 self._on_command(f.payload)
             elif f.type is FrameType.STATUS:

@@ -41,6 +41,10 @@ __all__ = ["KEY_SIZE", "KeyFileError", "FreshnessExhausted", "key_id", "load_key
 
 KEY_SIZE = 32                  # [bytes]: 256-bit device keys
 _MAX_FRESH = (1 << 64) - 1
+#: freshness values below the newest that are still told apart (seen: replayed; not seen:
+#: reordered), as the anti-replay window of IPsec (RFC 4303, section 3.4.3)
+WINDOW = 64
+_WMASK = (1 << WINDOW) - 1
 _H2D = b"seatstack v2 host->device"
 _D2H = b"seatstack v2 device->host"
 HOST, DEVICE = "host", "device"
@@ -58,9 +62,12 @@ class FreshnessExhausted(RuntimeError):
 class Auth(enum.IntEnum):
     """What a receiver makes of a version 2 frame."""
 
-    OK = 0            # authentic and fresh: act on it
+    OK = 0            # authentic and fresh (the newest so far): act on it
     AUTH_FAILED = 1   # no frame of this key: wrong key, altered bytes, unknown key id
-    REPLAYED = 2      # authentic but not fresh: of another session, or not newer
+    REPLAYED = 2      # authentic but not fresh: of another session, seen before, or older
+                      # than the window
+    LATE = 3          # authentic, of the session, never seen, but older than the newest:
+                      # reordered on the link (counted as such, never acted on)
 
 
 def key_id(key: bytes) -> int:
@@ -189,8 +196,10 @@ class SecureLink:
 
     Notes
     -----
-    The device accepts a host frame only if it is authentic, of its session and fresher
-    than the last one it accepted. The host, until it is :attr:`locked` (its HOST_READY was
+    The device acts on a host frame only if it is authentic, of its session and fresher
+    than the last one it accepted. A frame older than the newest is told apart within a
+    window of :data:`WINDOW` values: seen before (``replayed``) or not (``LATE``, reordered
+    on the link; the caller counts it as a reorder and does not act on it). The host, until it is :attr:`locked` (its HOST_READY was
     answered by a measurement), adopts the session of an authentic device *status* frame
     and continues its own counter above that status's ``ack_freshness``; once locked it
     accepts only its session. Counts ``auth_failed``, ``replayed`` and ``accepted``.
@@ -208,9 +217,11 @@ class SecureLink:
         self.locked = not self.host
         self.tx_fresh = 0            # the last freshness value sent
         self.rx_fresh = 0            # the newest freshness value accepted from the peer
+        self._seen = 0               # bit i: value rx_fresh - i was received
         self.tx_key = ring.ids[0]
         self.auth_failed = 0
         self.replayed = 0
+        self.late = 0
         self.accepted = 0
 
     def seal(self, data: bytes, kid: int | None = None) -> bytes:
@@ -233,20 +244,28 @@ class SecureLink:
         return k is not None and hmac.compare_digest(mac(k, sec.signed), sec.mac)
 
     def fresh(self, frame: Frame) -> Auth:
-        """For an authentic frame: OK (and remember it), or REPLAYED."""
+        """For an authentic frame: OK (and remember it), LATE or REPLAYED."""
         sec = frame.sec
         if sec.session != self.session:
             if self.host and not self.locked and frame.type is FrameType.STATUS:
                 self.session = sec.session                       # a (new) device session
                 self.rx_fresh = sec.freshness
+                self._seen = 1
                 self.tx_fresh = frame.payload.ack_freshness
                 self.accepted += 1
                 return Auth.OK
             self.replayed += 1
             return Auth.REPLAYED
         if sec.freshness <= self.rx_fresh:
-            self.replayed += 1
-            return Auth.REPLAYED
+            back = self.rx_fresh - sec.freshness
+            if back >= WINDOW or self._seen >> back & 1:
+                self.replayed += 1
+                return Auth.REPLAYED
+            self._seen |= 1 << back
+            self.late += 1
+            return Auth.LATE
+        shift = sec.freshness - self.rx_fresh
+        self._seen = ((self._seen << shift) | 1) & _WMASK if shift < WINDOW else 1
         self.rx_fresh = sec.freshness
         if self.host:
             if frame.type is FrameType.STATUS:
@@ -265,4 +284,4 @@ class SecureLink:
 
     def counters(self) -> dict:
         return dict(auth_failed=self.auth_failed, replayed=self.replayed,
-                    auth_accepted=self.accepted)
+                    auth_late=self.late, auth_accepted=self.accepted)

@@ -337,14 +337,15 @@ class HostSession:
             if sec is not None and not sec.authentic(f):
                 sec.auth_failed += 1         # forged: it touches nothing
                 continue
-            # an authentic frame not newer than the last accepted one (reordered on the
-            # link, or replayed: the two look the same) is counted ``replayed`` and dropped
-            if sec is not None and sec.fresh(f) is not Auth.OK:
+            # an authentic frame seen before (replayed) is counted and touches nothing; one
+            # older than the newest but never seen was reordered on the link
+            r = sec.fresh(f) if sec is not None else Auth.OK
+            if r is Auth.REPLAYED:
                 continue
             ev, n = self.seq.update(f.seq)
             if ev is SeqEvent.GAP:
                 self.quality.push(_LOST_FRAME, n)
-            elif ev is SeqEvent.LATE or ev is SeqEvent.DUPLICATE:
+            elif ev is SeqEvent.LATE or ev is SeqEvent.DUPLICATE or r is Auth.LATE:
                 self.quality.push(_LATE_FRAME)
                 continue             # older than what we have: never processed
             self.quality.push(_OK_FRAME)

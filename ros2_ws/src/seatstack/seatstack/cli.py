@@ -27,6 +27,7 @@ COMMANDS = (
     ("param", "param", "get, set or list a parameter of a running node"),
     ("lifecycle", "lifecycle", "get the state of a managed node, or trigger a transition"),
     ("top", "top", "attach to a running graph: rates, held steps, a_w, each node's level"),
+    ("keygen", "keygen", "write a new 256-bit device key (mode 0600) for the actuator link"),
 )
 
 

@@ -155,6 +155,7 @@ def launch_graph(opt: RunOptions, run_dir: Path, *, compose: bool = False,
             launcher.start("composed", "seatstack.nodes.composed")
             main_proc = launcher.get("composed")
         elif opt.plant == "driver":
+            _emulator_key(params, run_dir)
             port = _start_emulator(launcher, opt, params)
             params["seat_driver"]["ros__parameters"]["port"] = port
             write_params(params, params_file)
@@ -194,6 +195,7 @@ def launch_graph(opt: RunOptions, run_dir: Path, *, compose: bool = False,
             clients.close()
         finally:
             _stop_graph(launcher, interrupted)
+            (run_dir / "link.key").unlink(missing_ok=True)     # this run's key, if any
     return {p.name: p.popen.returncode for p in launcher.procs}
 
 
@@ -210,6 +212,19 @@ def _stop_graph(launcher: ProcessLauncher, interrupted: bool) -> None:
                       timeout_s=10.0)
         launcher.stop(["comfort_monitor"], timeout_s=10.0)
         launcher.stop(timeout_s=RECORDER_STOP_S)
+
+
+def _emulator_key(params: dict, run_dir: Path) -> None:
+    """Protocol version 2 for the emulator this run starts: without a key file of its own
+    (and without ``insecure_link``), a fresh 256-bit key for this run, mode 0600, which the
+    driver and the emulator share (only its path is in the params file)."""
+    drv = params["seat_driver"]["ros__parameters"]
+    if drv.get("insecure_link") or drv.get("key_file"):
+        return
+    from seat_hardware.secure import write_key_file
+    path = run_dir / "link.key"
+    write_key_file(path, force=True)
+    drv["key_file"] = str(path)
 
 
 def _start_emulator(launcher: ProcessLauncher, opt: RunOptions, params: dict) -> int:

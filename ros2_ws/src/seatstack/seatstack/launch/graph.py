@@ -336,6 +336,12 @@ def emulator_args(opt: RunOptions, params: dict) -> list[str]:
         args += ["--rt-priority", str(int(rt))]
     if opt.lockstep:
         args += ["--lockstep"]
+    # the link's protocol: version 2 with the driver's key file, or version 1 if asked
+    drv = params.get("seat_driver", {}).get("ros__parameters", {})
+    if drv.get("insecure_link"):
+        args += ["--insecure-link"]
+    elif drv.get("key_file"):
+        args += ["--key-file", str(drv["key_file"])]
     return args
 
 
