@@ -36,7 +36,8 @@ offline engine computes. The watchdog then counts device time: a host silent for
 than the wait is stepped past at full speed, u = 0 after ``--watchdog-ms`` of device time.
 
 Fault injection (``--fault KIND:PROB[:START_S[:END_S]]``, repeatable) damages frames the
-emulator sends, between two sample times: drop, corrupt, reorder, garbage.
+emulator sends, between two sample times: drop, corrupt, reorder, garbage, tamper (a copy
+with one payload bit flipped and the CRC recomputed, sent before the frame).
 
 The link speaks protocol version 2 (:mod:`.secure`) with the key(s) of ``--key-file``: a
 frame whose MAC fails is counted ``auth_failed``, one that is authentic but not fresh (of
@@ -646,7 +647,7 @@ def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
       help="send only what a real seat measures (no plant-state block)")
     a("--fault", dest="faults", type=_fault_item, action="append", default=[],
       metavar="KIND:PROB[:START_S[:END_S]]",
-      help="damage sent frames: drop, corrupt, reorder or garbage (repeatable)")
+      help="damage sent frames: drop, corrupt, reorder, garbage or tamper (repeatable)")
     a("--fault-seed", type=int, default=d.fault_seed)
     a("--rt-priority", type=int, default=d.rt_priority, help="SCHED_FIFO priority, 0 = off")
     a("--summary", default=d.summary, help="write the final counters to this JSON file")

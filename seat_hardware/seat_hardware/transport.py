@@ -25,6 +25,7 @@ import random
 import select
 import socket
 import termios
+import zlib
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -387,7 +388,7 @@ def open_pty(link: str | None = None) -> PtyPair:
 
 
 # ------------------------------------------------------------------------------- faults
-FAULT_KINDS = ("drop", "corrupt", "reorder", "garbage")
+FAULT_KINDS = ("drop", "corrupt", "reorder", "garbage", "tamper")
 
 
 class FaultSpec(NamedTuple):
@@ -435,8 +436,10 @@ class FaultInjector:
     ``drop`` discards the frame; ``corrupt`` flips one bit of the payload or the CRC (the
     receiver sees a CRC error); ``reorder`` holds the frame back and sends it after the next
     one (the receiver sees a gap, then a late frame); ``garbage`` sends 1-40 random bytes
-    first (a stream must resynchronise; on UDP a malformed datagram). Set ``now_s`` [s]
-    before each send; counts are in ``injected``.
+    first (a stream must resynchronise; on UDP a malformed datagram); ``tamper`` sends,
+    before the frame, a copy with one payload bit flipped and the CRC recomputed (a forger
+    altering frames in flight: the CRC alone would pass it, only a MAC refuses it). Set
+    ``now_s`` [s] before each send; counts are in ``injected``.
     """
 
     def __init__(self, transport, faults, seed: int = 0) -> None:
@@ -465,6 +468,13 @@ class FaultInjector:
         if p and rng.random() < p:
             self.injected["garbage"] += 1
             self.transport.send_raw(bytes(rng.randrange(256) for _ in range(rng.randint(1, 40))))
+        p = self._active("tamper")
+        if p and rng.random() < p and len(data) > HEADER_SIZE + CRC_SIZE:
+            self.injected["tamper"] += 1
+            length = int.from_bytes(data[4:6], "little")
+            b = bytearray(data[:-CRC_SIZE])
+            b[HEADER_SIZE + rng.randrange(max(length, 1))] ^= 1 << rng.randrange(8)
+            self.transport.send(bytes(b) + zlib.crc32(b).to_bytes(4, "little"))
         p = self._active("drop")
         if p and rng.random() < p:
             self.injected["drop"] += 1
