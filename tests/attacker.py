@@ -12,7 +12,8 @@ commands):
 
 - ``forge``: commands sealed with the attacker's own key (``--key-file``), with the
   session, the newest freshness + 1000 and the newest sample read on the tap: everything
-  right but the key; ``--rate`` frames per second.
+  right but the key; ``--rate`` frames per second. With ``--v1``: version 1 frames (what
+  any sender could do before version 2).
 - ``flood``: the same at ``--rate`` (10 000 /s), from 512 frames built in advance.
 - ``replay``: every tapped frame sent again, unchanged, ``--delays`` seconds after it was
   captured (e.g. ``0.001,1,10``).
@@ -37,7 +38,7 @@ import sys
 import time
 import zlib
 
-from seat_hardware.protocol import (VERSION_V2, Command, CommandMode, Flag, FrameType, Status,
+from seat_hardware.protocol import (VERSION_V1, VERSION_V2, Command, CommandMode, Flag, FrameType, Status,
                                     pack, unpack)
 from seat_hardware.secure import HOST, KeyRing, SecureLink
 
@@ -52,6 +53,7 @@ class _Tap:
         self.freshness = 0
         self.sample = 0
         self.frames = 0
+        self.seq = 0             # the host's newest sequence number
 
 
 def _forger(key_file: str, tap: _Tap) -> SecureLink:
@@ -71,6 +73,8 @@ def main(argv=None) -> int:
     p.add_argument("--replay-file", default="")
     p.add_argument("--duration-s", type=float, default=120.0)
     p.add_argument("--log", default="")
+    p.add_argument("--v1", action="store_true",
+                   help="forge: version 1 frames (no MAC), against an --insecure-link device")
     a = p.parse_args(argv)
     stop = []
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -84,7 +88,8 @@ def main(argv=None) -> int:
         tap_sock.bind(("127.0.0.1", a.tap_port))
         tap_sock.setblocking(False)
     tap = _Tap()
-    sent = {"forged": 0, "replayed": 0, "bitflipped": 0, "host_ready": 0, "send_errors": 0}
+    sent = {"forged": 0, "replayed": 0, "bitflipped": 0, "host_ready": 0, "send_errors": 0,
+            "measurements_rx": 0}
     delays = [float(d) for d in a.delays.split(",")]
     pending: list = []          # (due, n, frame) for replays
     rng = random.Random(7)
@@ -114,10 +119,13 @@ def main(argv=None) -> int:
                 break
             tap.frames += 1
             try:
-                f = unpack(data, (VERSION_V2,))
+                f = unpack(data, (VERSION_V1,) if a.v1 else (VERSION_V2,))
             except ValueError:
                 continue
-            tap.session, tap.freshness = f.sec.session, max(tap.freshness, f.sec.freshness)
+            if f.sec is not None:
+                tap.session = f.sec.session
+                tap.freshness = max(tap.freshness, f.sec.freshness)
+            tap.seq = f.seq
             if f.type is FrameType.COMMAND:
                 tap.sample = max(tap.sample, f.payload.ref_sample)
             now = time.monotonic()
@@ -130,6 +138,19 @@ def main(argv=None) -> int:
                 b = bytearray(data[:-4])
                 b[16 + rng.randrange(length)] ^= 1 << rng.randrange(8)
                 send(bytes(b) + struct.pack("<I", zlib.crc32(b)), "bitflipped")
+        # what the device sends the attacker itself (version 1 answers the last sender)
+        while True:
+            try:
+                data = out.recv(2048)
+            except OSError:
+                break
+            try:
+                f = unpack(data, (VERSION_V1,) if a.v1 else (VERSION_V2,))
+            except ValueError:
+                continue
+            if f.type is FrameType.MEASUREMENT:
+                tap.sample = max(tap.sample, f.payload.sample)
+                sent["measurements_rx"] += 1
         now = time.monotonic()
         while pending and pending[0][0] <= now:
             send(heapq.heappop(pending)[2], "replayed")
@@ -148,8 +169,10 @@ def main(argv=None) -> int:
                     send(flood[sent["forged"] % len(flood)], "forged")
                 next_send += burst * period
             elif a.mode == "forge":
-                link = _forger(a.key_file, tap)
-                send(pack(Command(tap.sample + 1, CommandMode.NORMALIZED, FORGED_U), 0,
+                link = None if a.v1 else _forger(a.key_file, tap)
+                # sequence numbers ahead of the host's (a version 1 device drops the rest)
+                seq = (tap.seq + 100 + sent["forged"]) & 0xFFFF
+                send(pack(Command(tap.sample, CommandMode.NORMALIZED, FORGED_U), seq,
                           time.monotonic_ns(), link), "forged")
                 next_send += period
             else:

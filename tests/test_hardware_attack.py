@@ -29,7 +29,7 @@ import numpy as np
 import pytest
 
 from seat_control.comfort import evaluate
-from seat_hardware.protocol import (VERSION_V2, Command, CommandMode, Flag, FrameType, Status,
+from seat_hardware.protocol import (VERSION_V1, VERSION_V2, Command, CommandMode, Flag, FrameType, Status,
                                     pack)
 from seat_hardware.secure import HOST, Auth, KeyRing, SecureLink, write_key_file
 from seat_hardware.transport import UdpTransport
@@ -75,9 +75,10 @@ class TapHost:
     (:func:`_law`), a copy of every frame it sends to ``tap_port``; ``pace_hz`` > 0 answers
     sample k no earlier than k / pace_hz after the first."""
 
-    def __init__(self, port: int, key: Path, tap_port: int = 0, pace_hz: float = 0.0):
-        self.link = UdpTransport(("127.0.0.1", 0), ("127.0.0.1", port), versions=(VERSION_V2,))
-        self.sec = SecureLink(KeyRing.from_file(key), HOST)
+    def __init__(self, port: int, key: Path | None, tap_port: int = 0, pace_hz: float = 0.0):
+        v = (VERSION_V2,) if key is not None else (VERSION_V1,)       # None: version 1
+        self.link = UdpTransport(("127.0.0.1", 0), ("127.0.0.1", port), versions=v)
+        self.sec = SecureLink(KeyRing.from_file(key), HOST) if key is not None else None
         self.tap = socket.socket(socket.AF_INET, socket.SOCK_DGRAM) if tap_port else None
         self.tap_addr = ("127.0.0.1", tap_port)
         self.pace_hz = pace_hz
@@ -94,7 +95,7 @@ class TapHost:
             self.tap.sendto(data, self.tap_addr)
         return data
 
-    def run(self, timeout_s: float = 240.0) -> None:
+    def run(self, timeout_s: float = 240.0, must_end: bool = True) -> None:
         deadline = time.monotonic() + timeout_s
         next_hb, t0 = 0.0, None
         while time.monotonic() < deadline:
@@ -104,7 +105,7 @@ class TapHost:
                 self.host_ready_frames.append(d)
                 next_hb = now + 0.1
             for f in self.link.recv(0.002):
-                r = self.sec.check(f)
+                r = self.sec.check(f) if self.sec is not None else Auth.OK
                 self.results[r] += 1
                 if r is not Auth.OK:
                     continue
@@ -112,7 +113,8 @@ class TapHost:
                     self.send(Status(period_ns=int(1e9 / RATE_HZ)))   # not ready: the end
                     return
                 if f.type is FrameType.MEASUREMENT:
-                    self.sec.locked = True
+                    if self.sec is not None:
+                        self.sec.locked = True
                     m = f.payload
                     if m.sample in self.meas:
                         continue
@@ -123,7 +125,8 @@ class TapHost:
                         if wait > 0:
                             time.sleep(wait)
                     self.send(Command(m.sample, CommandMode.NORMALIZED, _law(m)))
-        raise AssertionError("the emulator did not finish its drive")
+        if must_end:
+            raise AssertionError("the emulator did not finish its drive")
 
     def close(self) -> None:
         self.link.close()
@@ -319,3 +322,45 @@ def test_a_key_file_readable_by_others_is_refused(tmp_path):
     assert p.returncode == 2 and len(err) == 1
     assert f"key file {kf}: mode 0644 lets group or others read or write it" in err[0]
     assert kf.read_text().strip() not in p.stdout + p.stderr
+
+
+def test_before_version_2_a_stranger_commands_the_actuator(tmp_path):
+    """What version 2 stops, shown on version 1 (``--insecure-link``), in real time: the
+    same forger, without a key, gets its u = 0.99 applied by the device (its own record),
+    and takes the measurement stream away from the host (the device answers the sender of
+    the last intact frame)."""
+    log, rec = tmp_path / "emulator.log", tmp_path / "record.npy"
+    emu = subprocess.Popen([*EMU, "--port", "0", "--insecure-link", "--rate-hz", str(RATE_HZ),
+                            "--watchdog-ms", "40", "--duration-s", "3", "--record", str(rec),
+                            "--wait-host-s", "30"],
+                           stdout=open(log, "w"), stderr=subprocess.STDOUT,
+                           start_new_session=True)
+    att = None
+    try:
+        port = int(_wait_log(emu, log, r"listening on udp 127\.0\.0\.1:(\d+)").group(1))
+        assert "WARNING: insecure link" in log.read_text()
+        tap_port = _free_port()
+        att = subprocess.Popen([*ATTACKER, "forge", "--v1", "--rate", "500", "--target",
+                                str(port), "--tap-port", str(tap_port), "--log",
+                                str(tmp_path / "attacker.json")], stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        assert att.stdout.readline().strip() == "attacker ready"
+        host = TapHost(port, None, tap_port)
+        try:
+            host.run(timeout_s=15.0, must_end=False)
+        finally:
+            host.close()
+        att.send_signal(2)
+        assert att.wait(timeout=30) == 0
+        assert emu.wait(timeout=30) == 0, log.read_text()
+    finally:
+        for p in (emu, att):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait()
+    r = np.load(rec)
+    forged = np.isclose(r[:, 1], 0.99, atol=1e-6)
+    print(f"\nversion 1: {int(forged.sum())} of {len(r)} steps applied the stranger's u = 0.99;"
+          f" the host received {len(host.meas)} measurements")
+    assert forged.sum() > 10
+    assert len(host.meas) < len(r) * 0.9          # the stranger took the stream away
