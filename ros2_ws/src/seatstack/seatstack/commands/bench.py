@@ -1,7 +1,9 @@
 """``seatstack bench``: the whole graph for ``--duration`` s, then the naive baseline graph
 for the same time, measured the same way; figures side by side with ratios. Our graph is
 started by ``seatstack run``'s own launcher code, and the CPU of each of its processes (the
-launcher included) is printed beside its target.
+launcher included) is printed beside its target. The figures are also written as JSON and a
+Markdown table into ``benchmarks/results/`` (:func:`write_loop_results`: ``bench_loop``, or
+a name that says the mode, such as ``bench_loop_compose``).
 
 ``--lockstep``: a lockstep drive of ``--duration`` s of simulated time instead (with the LQR,
 and with ``--controller`` beside it), no baseline: its real-time factor (simulated s per wall
@@ -20,6 +22,10 @@ from seatstack.commands._controllers import ControllerOption
 __all__ = ["add_parser", "run"]
 
 TARGETS = {"latency_ms.p50": 0.25, "latency_ms.p99": 1.0}
+#: targets given as a fraction of the drive's steps (at most 1 in 10 000)
+STEP_TARGETS = {"late_steps": 1e-4, "missed_steps": 1e-4}
+#: the command rate's target: 1000 Hz within 0.2 %
+RATE_TARGET_HZ = 998.0
 
 
 def add_parser(p) -> None:
@@ -48,8 +54,12 @@ def add_parser(p) -> None:
                    help="a lockstep drive of --duration s of simulated time instead, no "
                         "baseline: its real-time factor and CPU per step, also written to "
                         "--results (docs/performance.md)")
+    p.add_argument("--start", type=int, default=0, metavar="N",
+                   help="the clean start instead: N real-time drives of 2 s per controller "
+                        "(and the LQR on the Kalman estimate); the plant's record of its first "
+                        "100 steps: how many were not fresh. Also written to --results")
     p.add_argument("--results", default=None, metavar="DIR",
-                   help="--lockstep: where its JSON and Markdown go [benchmarks/results]")
+                   help="where the JSON and Markdown of the figures go [benchmarks/results]")
     p.add_argument("--quiet", action="store_true", help="no status display")
     p.add_argument("--domain-id", type=int, default=None)
 
@@ -69,6 +79,13 @@ def run(args) -> int:
     if args.controller not in CONTROLLERS:
         raise SeatstackError(f"--controller must be one of {', '.join(CONTROLLERS)}, got "
                              f"{args.controller!r}")
+    if args.start < 0:
+        raise SeatstackError(f"--start must be >= 0 drives, got {args.start}")
+    if args.start:
+        if args.lockstep or args.live or args.compose:
+            raise SeatstackError("--start measures real-time drives as `seatstack run` starts "
+                                 "them: without --lockstep, --live and --compose")
+        return _run_start(args)
     if args.lockstep:
         if args.live or args.compose:
             raise SeatstackError("--lockstep measures the drive as `seatstack run --lockstep` "
@@ -99,11 +116,14 @@ def run(args) -> int:
     result["baseline"] = base
     result["live"] = live
     result["mode"]["controller"] = args.controller
+    result["mode"]["no_baseline"] = args.no_baseline
     result["other_controller"] = other
+    paths = write_loop_results(result, args.results)
     if args.json:
         print(json.dumps(result, indent=1))
         return 0
     _print(result)
+    print("results: " + ", ".join(str(p) for p in paths))
     if live is not None:
         _print_live(result, live)
     if other is not None:
@@ -137,6 +157,58 @@ def _run_lockstep(args) -> int:
     from seat_common.results import markdown_table
     print(lockstep_title(result))
     print(markdown_table(lockstep_rows(result)))
+    print("results: " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+#: the drives of ``--start``: every controller that acts, and the LQR on the estimate
+START_DRIVE_S = 2.0
+
+
+def _start_variants() -> list[tuple[str, str, dict]]:
+    from seat_control.controllers import CONTROLLERS
+    out = [(n, n, {}) for n in CONTROLLERS if n != "passive"]
+    return out + [("lqr+kalman", "lqr", {"lqr_controller": {"estimator": "kalman"}})]
+
+
+def _run_start(args) -> int:
+    """``--start N``: N real-time drives per controller; non-fresh steps among the first
+    100 of each, from the plant's own record (bench.runner.start_non_fresh)."""
+    from rich.progress import Progress
+
+    from seat_common.results import markdown_table, write_results
+    from seatstack.bench.runner import START_STEPS, run_variant
+    variants = _start_variants()
+    drives: dict[str, list[int | None]] = {}
+    with Progress(disable=args.json or args.quiet) as bar:
+        task = bar.add_task("clean-start drives", total=args.start * len(variants))
+        for label, ctl, extra in variants:
+            drives[label] = []
+            for _ in range(args.start):
+                r = run_variant("ours", START_DRIVE_S, rt=args.rt, domain_id=args.domain_id,
+                                controller=ctl, extra=extra)
+                drives[label].append(r["start_non_fresh"])
+                bar.advance(task)
+    result = {"mode": {"rt": args.rt, "drives_per_controller": args.start,
+                       "drive_s": START_DRIVE_S, "first_steps": START_STEPS},
+              "non_fresh": drives}
+    rows = [{"controller": n, "drives": len(v),
+             "drives with 0 non-fresh": sum(1 for x in v if x == 0),
+             "max non-fresh": max((x for x in v if x is not None), default="-"),
+             "mean non-fresh": (round(sum(x for x in v if x is not None)
+                                      / max(1, sum(x is not None for x in v)), 2))}
+            for n, v in drives.items()]
+    title = (f"Clean start: non-fresh steps among the first {START_STEPS} of "
+             f"{args.start} real-time drives per controller"
+             f"{', real-time settings' if args.rt else ''}")
+    paths = write_results("bench_start", result, rows, title=title, out_dir=args.results,
+                          notes="A step is non-fresh when the plant applied a held or passive "
+                                "command, by its own record (/seat/applied reason codes).")
+    if args.json:
+        print(json.dumps(result, indent=1))
+        return 0
+    print(title)
+    print(markdown_table(rows))
     print("results: " + ", ".join(str(p) for p in paths))
     return 0
 
@@ -192,6 +264,105 @@ def write_lockstep_results(result: dict, where: str | None = None,
         notes="Real-time factor: simulated seconds per wall second from the first step to "
               "the last (start-up excluded). Work per step: CPU of every process of the "
               "graph over the stepping window, per step.")
+
+
+def loop_results_name(mode: dict) -> str:
+    """The stem of the real-time bench's result files: ``bench_loop``, with the non-default
+    options in its name (``_compose``, ``_no-rt``, ``_load2``, ``_live``, ``_mpc``,
+    ``_no-baseline``), so a variant never overwrites the default's figures."""
+    name = "bench_loop"
+    name += "_compose" if mode.get("compose") else ""
+    name += "" if mode.get("rt", True) else "_no-rt"
+    name += f"_load{mode['load']}" if mode.get("load") else ""
+    name += "_live" if mode.get("live") else ""
+    c = mode.get("controller", "lqr")
+    name += "" if c == "lqr" else f"_{c}"
+    name += "_no-baseline" if mode.get("no_baseline") else ""
+    return name
+
+
+def loop_title(result: dict) -> str:
+    """The heading of the real-time bench's table."""
+    m = result["mode"]
+    return (f"The 1 kHz loop, {m['duration_s']:g} s per graph"
+            f"{', composed' if m.get('compose') else ''}"
+            f"{', real-time profile' if m.get('rt') else ', normal scheduling'}"
+            f"{', ' + str(m['load']) + ' CPU hogs' if m.get('load') else ''}")
+
+
+def _target(path: str, steps) -> str:
+    if path in TARGETS:
+        return f"<= {TARGETS[path]:g}"
+    if path in STEP_TARGETS and isinstance(steps, int):
+        return f"<= {STEP_TARGETS[path] * steps:g}"
+    if path == "rate_hz.command":
+        return f">= {RATE_TARGET_HZ:g}"
+    return ""
+
+
+def loop_rows(result: dict) -> list[dict]:
+    """The real-time bench's figures as table rows: one per figure; columns ``ours``,
+    ``baseline`` and their ratio, the target, and a column per extra run (``viewer`` for
+    ``--live``, the ``--controller`` name); then CPU [% of a core over the stepping window]
+    and peak RSS [MB] per process."""
+    base = result.get("baseline") or {}
+    extra = {}
+    if result.get("live"):
+        extra["viewer"] = result["live"]
+    if result.get("other_controller"):
+        extra[result["mode"].get("controller", "other")] = result["other_controller"]
+    paths = [("rate state [Hz]", "rate_hz.state"), ("rate command [Hz]", "rate_hz.command")]
+    for k in ("period_ms", "latency_ms"):
+        for q in ("p50", "p99", "p999", "max"):
+            paths.append((f"{k.split('_')[0]} {q} [ms]", f"{k}.{q}"))
+    paths += [("steps", "steps"), ("late steps (> 1.5 ms)", "late_steps"),
+              ("missed steps", "missed_steps"), ("lost commands", "lost_commands")]
+    def cell(v):
+        return "-" if v is None else v
+    rows = []
+    for label, path in paths:
+        a, b = _get(result, path), _get(base, path) if base else None
+        ratio = a / b if isinstance(a, (int, float)) and isinstance(b, (int, float)) and b \
+            else None
+        rows.append({"figure": label, "ours": cell(a), "baseline": cell(b),
+                     "ours/baseline": cell(ratio),
+                     **{n: cell(_get(r, path)) for n, r in extra.items()},
+                     "target": _target(path, result.get("steps"))})
+    procs = list(result.get("processes") or {})
+    procs += [n for n in (base.get("processes") or {}) if n not in procs]
+    for n in procs:
+        for label, key in (("CPU", "cpu_percent"), ("RSS", "rss_mb")):
+            a = ((result.get("processes") or {}).get(n) or {}).get(key)
+            b = ((base.get("processes") or {}).get(n) or {}).get(key)
+            t = (result.get("cpu") or {}).get("target_percent", {}).get(n) \
+                if key == "cpu_percent" else None
+            rows.append({"figure": f"{label} {n} [{'%' if key == 'cpu_percent' else 'MB'}]",
+                         "ours": cell(a), "baseline": cell(b), "ours/baseline": "-",
+                         **{e: cell(((r.get("processes") or {}).get(n) or {}).get(key))
+                            for e, r in extra.items()},
+                         "target": "" if t is None else f"<= {t:g}"})
+    return rows
+
+
+def write_loop_results(result: dict, where: str | None = None,
+                       commit_id: str | None = None) -> tuple[Path, Path]:
+    """``result`` (``seatstack bench``'s real-time figures, ``--json``'s object) as
+    ``<loop_results_name>.json`` and ``.md`` in ``where`` (default: benchmarks/results);
+    returns the two paths."""
+    from seat_common.results import write_results
+    slim = {k: v for k, v in result.items() if k != "workdir"}
+    for k in ("baseline", "live", "other_controller"):
+        if isinstance(slim.get(k), dict):
+            slim[k] = {kk: vv for kk, vv in slim[k].items() if kk != "workdir"}
+    return write_results(
+        loop_results_name(result["mode"]), slim, loop_rows(result), title=loop_title(result),
+        out_dir=where, commit_id=commit_id,
+        notes="Our graph, then the naive rclpy baseline graph for the same time, both read "
+              "from the plant's own per-step record. Latency: state publish to the "
+              "command's receive at the plant. Late step: the loop woke more than 1.5 ms "
+              "after its previous wake. Missed step: no fresh command by the deadline. "
+              "CPU: % of one core over the stepping window (the baseline: psutil from 8 s "
+              "after its start).")
 
 
 def _print_controller(ours: dict, other: dict, name: str) -> None:
