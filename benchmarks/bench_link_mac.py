@@ -59,7 +59,7 @@ def main() -> int:
         crypto = None
     rows, figures = [], {"n": a.n, "cryptography": crypto or "not installed"}
     for name, payload in frames.items():
-        sender = SecureLink(ring, HOST if name == "command" else DEVICE, session=1)
+        sender = SecureLink(ring, HOST if name == "command" else DEVICE, challenge=1)
         v2 = pack(payload, 1, 1, sender)
         signed = v2[:-12]
         cases = {"stdlib HMAC-SHA-256": lambda: hmac.digest(key, signed, "sha256")[:8]}
@@ -79,7 +79,7 @@ def main() -> int:
             cases["cryptography AES-CMAC"] = aes_cmac
             cases["cryptography HMAC-SHA-256"] = crypto_hmac
         v1 = pack(payload, 1, 1)
-        recv = SecureLink(ring, DEVICE if name == "command" else HOST, session=1)
+        recv = SecureLink(ring, DEVICE if name == "command" else HOST, challenge=1)
         recv.locked = True
         decoded = unpack(v2, (VERSION_V2,))
         cases["v1 pack"] = lambda: pack(payload, 1, 1)

@@ -3,7 +3,7 @@ tests/test_hardware_attack.py). No ROS and no access to the graph: it reaches th
 UDP port, and reads the host's frames through a *tap* (the test host sends a copy of every
 frame it sends to ``--tap-port``, as a network tap or a sniffer on the vehicle's Ethernet
 would see them; version 2 does not hide the payload, so the attacker reads the sample
-numbers, the session and the freshness values)::
+numbers, the challenge and the freshness values)::
 
     python tests/attacker.py MODE --target PORT [--tap-port PORT] [--log out.json] ...
 
@@ -11,7 +11,7 @@ Modes (every forged command asks for u = +0.99, NORMALIZED, a value the test hos
 commands):
 
 - ``forge``: commands sealed with the attacker's own key (``--key-file``), with the
-  session, the newest freshness + 1000 and the newest sample read on the tap: everything
+  challenge, the newest freshness + 1000 and the newest sample read on the tap: everything
   right but the key; ``--rate`` frames per second. With ``--v1``: version 1 frames (what
   any sender could do before version 2).
 - ``flood``: the same at ``--rate`` (10 000 /s), from 512 frames built in advance.
@@ -20,7 +20,7 @@ commands):
 - ``bitflip``: every tapped command frame at once again with one bit of its payload flipped
   and the CRC recomputed (the CRC alone would pass it).
 - ``host-ready``: HOST_READY status frames, sealed with the attacker's key, and the frames of
-  ``--replay-file`` (hex lines: frames captured in an earlier session), at ``--rate``.
+  ``--replay-file`` (hex lines: frames captured in an earlier challenge), at ``--rate``.
 
 It prints ``attacker ready`` once its sockets are open, runs until ``--duration-s`` or
 SIGINT/SIGTERM, then writes ``--log`` (JSON: frames sent per kind, tapped frames) and exits 0.
@@ -49,7 +49,7 @@ class _Tap:
     """What the attacker learnt from the tapped host frames."""
 
     def __init__(self) -> None:
-        self.session = 0
+        self.challenge = 0
         self.freshness = 0
         self.sample = 0
         self.frames = 0
@@ -57,7 +57,7 @@ class _Tap:
 
 
 def _forger(key_file: str, tap: _Tap) -> SecureLink:
-    link = SecureLink(KeyRing.from_file(key_file), HOST, session=tap.session)
+    link = SecureLink(KeyRing.from_file(key_file), HOST, challenge=tap.challenge)
     link.tx_fresh = tap.freshness + 1000
     return link
 
@@ -123,7 +123,7 @@ def main(argv=None) -> int:
             except ValueError:
                 continue
             if f.sec is not None:
-                tap.session = f.sec.session
+                tap.challenge = f.sec.challenge
                 tap.freshness = max(tap.freshness, f.sec.freshness)
             tap.seq = f.seq
             if f.type is FrameType.COMMAND:

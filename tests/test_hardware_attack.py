@@ -213,7 +213,7 @@ def test_the_baseline_is_a_clean_v2_drive(env):
     _tmp, _key, _wrong, base = env
     s = base["summary"]
     assert s["protocol_version"] == 2 and s["steps"] == STEPS
-    assert s["auth_failed"] == 0 and s["replayed"] == 1     # the first heartbeat: no session
+    assert s["auth_failed"] == 0 and s["replayed"] == 1     # the first heartbeat: no challenge
     assert base["host"].results[Auth.AUTH_FAILED] == 0
     assert np.all(base["record"][:, 0] == np.arange(STEPS))
     assert np.count_nonzero(base["record"][:, 1]) > STEPS // 2
@@ -277,7 +277,7 @@ def test_measurements_altered_in_flight_are_refused_by_the_host(env):
 
 def test_a_forged_or_replayed_host_ready_does_not_start_the_device(env):
     """HOST_READY sealed with a wrong key, and the genuine HOST_READY frames of the baseline
-    drive (an earlier session of this device, same key): the device stays waiting."""
+    drive (an earlier challenge of this device, same key): the device stays waiting."""
     tmp, key, wrong, base = env
     old = tmp / "old_host_ready.hex"
     old.write_text("\n".join(f.hex() for f in base["host"].host_ready_frames[:5]))
@@ -294,9 +294,10 @@ def test_a_forged_or_replayed_host_ready_does_not_start_the_device(env):
                                 "--log", str(tmp / "hr_attacker.json")],
                                stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
                                start_new_session=True)
-        assert emu.wait(timeout=60) == 3, log.read_text()
+        _wait_log(emu, log, "no host on udp")  # the device stopped waiting: so does the attack
         att.send_signal(2)
         assert att.wait(timeout=30) == 0
+        assert emu.wait(timeout=60) == 3, log.read_text()
     finally:
         for p in (emu, att):
             if p is not None and p.poll() is None:

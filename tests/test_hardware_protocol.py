@@ -124,7 +124,7 @@ def test_a_receiver_refuses_the_version_it_does_not_speak(tmp_path):
     (the CRC of both is intact), never taken for the other layout."""
     kf = tmp_path / "k"
     write_key_file(kf)
-    v2 = pack(CMD, 1, 1, SecureLink(KeyRing.from_file(kf), HOST, session=5))
+    v2 = pack(CMD, 1, 1, SecureLink(KeyRing.from_file(kf), HOST, challenge=5))
     assert len(v2) == 36 + 28 and v2[2] == VERSION_V2
     with pytest.raises(VersionError, match=r"^protocol version 2, this host speaks 1$"):
         unpack(v2)
@@ -132,7 +132,7 @@ def test_a_receiver_refuses_the_version_it_does_not_speak(tmp_path):
         unpack(pack(CMD, 1, 1), (VERSION_V2,))
     f = unpack(v2, (VERSION_V2,))
     assert f.payload == CMD._replace(value=_f32(CMD.value))
-    assert (f.sec.session, f.sec.freshness) == (5, 1) and len(f.sec.mac) == 8
+    assert (f.sec.challenge, f.sec.freshness) == (5, 1) and len(f.sec.mac) == 8
     assert f.sec.signed == v2[:-12]            # the MAC covers every byte before it
 
 
@@ -487,7 +487,7 @@ def test_emulator_physics_road_commands_and_watchdog(tmp_path):
     s = json.loads(summary.read_text())
     assert s["cmd_nan"] >= 100 and s["cmd_foreign"] >= 100 and s["saturated"] >= 100
     assert s["watchdog_trips"] == final.watchdog_trips and s["steps"] == 1400
-    # version 2: the host's first heartbeat (no session yet) was refused and answered
+    # version 2: the host's first heartbeat (no challenge yet) was refused and answered
     assert s["protocol_version"] == 2 and s["replayed"] == 1 and s["auth_failed"] == 0
     assert host.refused == 0 and kf.read_text().strip() not in log.read_text()
 

@@ -1,5 +1,5 @@
 """Protocol version 2's security (seat_hardware.secure): key files, the truncated MAC
-against an independent HMAC-SHA-256 (RFC 4231 test vectors), freshness, sessions and key
+against an independent HMAC-SHA-256 (RFC 4231 test vectors), freshness, challenges and key
 rotation. Real files and real frames; no ROS."""
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ def keyfile(tmp_path):
 def _pair(kf):
     ring = KeyRing.from_file(kf)
     dev = SecureLink(ring, DEVICE)
-    host = SecureLink(ring, HOST, session=dev.session)
+    host = SecureLink(ring, HOST, challenge=dev.challenge)
     host.locked = True
     return host, dev
 
@@ -94,7 +94,7 @@ def test_two_keys_during_a_rotation_and_a_repr_that_hides_them(tmp_path):
     assert repr(ring) == f"KeyRing(key {key_id(a):08x}, key {key_id(b):08x})"
     # a device with both keys accepts a host that has only the new one, and answers with it
     dev = SecureLink(ring, DEVICE)
-    host = SecureLink(KeyRing([b]), HOST, session=dev.session)
+    host = SecureLink(KeyRing([b]), HOST, challenge=dev.challenge)
     f = unpack(pack(CMD, 0, 0, host), V2)
     assert dev.check(f) is Auth.OK and dev.tx_key == key_id(b)
     g = unpack(pack(Measurement(1, 0, 0, 9.8, 9.8, 0, 0, 0), 0, 0, dev), V2)
@@ -108,7 +108,7 @@ def test_the_mac_covers_header_payload_and_freshness(keyfile):
     key = hmac.digest(load_keys(keyfile)[0], b"seatstack v2 host->device", "sha256")
     body = data[:-12]
     assert data[-12:-4] == hmac.digest(key, body, "sha256")[:8]        # independent check
-    assert struct.unpack_from("<QQI", data, 16 + 16) == (dev.session, 1, key_id(
+    assert struct.unpack_from("<QQI", data, 16 + 16) == (dev.challenge, 1, key_id(
         load_keys(keyfile)[0]))
     # every bit of the signed bytes and of the MAC, flipped with the CRC recomputed (the
     # CRC alone would pass every one of them): refused as not authentic
@@ -142,9 +142,9 @@ def test_freshness_refuses_replays_and_old_sessions(keyfile):
     assert [dev.check(unpack(d, V2)) for d in frames] == [Auth.OK] * 3
     assert dev.check(unpack(frames[1], V2)) is Auth.REPLAYED       # captured, sent again
     assert dev.check(unpack(frames[2], V2)) is Auth.REPLAYED       # the newest one too
-    # a device that restarts draws a new session: frames of the old one are refused
+    # a device that restarts draws a new challenge: frames of the old one are refused
     dev2 = SecureLink(dev.ring, DEVICE)
-    assert dev2.session != dev.session
+    assert dev2.challenge != dev.challenge
     assert dev2.check(unpack(pack(CMD, 9, 0, host), V2)) is Auth.REPLAYED
     assert (dev.replayed, dev2.replayed, dev.accepted) == (2, 1, 3)
 
@@ -155,18 +155,18 @@ def test_an_unlocked_host_learns_the_session_from_an_authentic_status_only(keyfi
     dev.rx_fresh = 41                             # the device accepted 41 host frames
     host = SecureLink(ring, HOST)
     st = Status(0, 1_000_000, int(Flag.RUNNING), 0, *([0] * 13), 41)
-    # a measurement of another session does not teach it
+    # a measurement of another challenge does not teach it
     m = pack(Measurement(1, 0, 0, 9.8, 9.8, 0, 0, 0), 0, 0, dev)
-    assert host.check(unpack(m, V2)) is Auth.REPLAYED and host.session == 0
+    assert host.check(unpack(m, V2)) is Auth.REPLAYED and host.challenge == 0
     assert host.check(unpack(pack(st, 1, 0, dev), V2)) is Auth.OK
-    assert host.session == dev.session and host.tx_fresh == 41
+    assert host.challenge == dev.challenge and host.tx_fresh == 41
     d = pack(Command(0, CommandMode.FORCE_N, 0.0, CMD_PASSIVE), 0, 0, host)
     assert unpack(d, V2).sec.freshness == 42 and dev.check(unpack(d, V2)) is Auth.OK
-    # once locked (its HOST_READY answered), a status of another session is refused
+    # once locked (its HOST_READY answered), a status of another challenge is refused
     host.locked = True
     other = SecureLink(ring, DEVICE)
     assert host.check(unpack(pack(st, 2, 0, other), V2)) is Auth.REPLAYED
-    assert host.session == dev.session
+    assert host.challenge == dev.challenge
 
 
 def test_the_counter_never_wraps(keyfile):

@@ -123,14 +123,14 @@ def _receive(s, until, timeout_s=2.0):
 
 def _found(s, dev):
     """The host's first heartbeat reaches the device (version 2: it is refused, being of
-    no session yet, and the device answers with its status)."""
+    no challenge yet, and the device answers with its status)."""
     s.heartbeat()
     if dev.sec is None:
         hb = dev.frames(1)[0]
         assert hb.type is FrameType.STATUS and not hb.payload.flags & Flag.HOST_READY
     else:
         assert dev.frames(1, timeout_s=0.3) == [] and len(dev.refused) == 1
-        assert dev.sec.replayed == 1 and dev.refused[0].sec.session == 0
+        assert dev.sec.replayed == 1 and dev.refused[0].sec.challenge == 0
 
 
 def _started(s, dev, port):
@@ -320,7 +320,7 @@ def test_v2_host_refuses_forged_and_replayed_measurements(v2):
     # a forger with another key: the frame is intact (CRC) but not authentic
     kf2 = tmp / "other.key"
     write_key_file(kf2)
-    forger = SecureLink(KeyRing.from_file(kf2), DEVICE, session=dev.sec.session)
+    forger = SecureLink(KeyRing.from_file(kf2), DEVICE, challenge=dev.sec.challenge)
     forger.tx_fresh = dev.sec.tx_fresh + 100
     dev.link.send(pack(Measurement(1, int(Flag.RUNNING | Flag.ACTIVE), 0, 99.0, 99.0, 0.0,
                                    0.0, 0.99), dev.seq, 0, forger))
@@ -343,7 +343,7 @@ def test_v2_host_refuses_forged_and_replayed_measurements(v2):
 
 
 def test_v2_host_continues_its_counter_above_the_devices_ack(v2):
-    """A second host of the same device session (the first one crashed): the device answers
+    """A second host of the same device challenge (the first one crashed): the device answers
     its first heartbeat with its status, whose ack_freshness the new host continues above,
     so its HOST_READY is fresh and accepted."""
     s, dev, port, _tmp = v2
@@ -352,17 +352,17 @@ def test_v2_host_continues_its_counter_above_the_devices_ack(v2):
         s.heartbeat()
     assert len(dev.frames(5)) == 5
     ack = dev.sec.rx_fresh
-    # the first heartbeat (no session yet) was refused; in the session, the counter began
+    # the first heartbeat (no challenge yet) was refused; in the challenge, the counter began
     # at the device's ack of 0: HOST_READY was value 1, then these 5
     assert ack == 6
     s2 = HostSession(dict(s.cfg), Port())
     s2.open()
     try:
-        s2.heartbeat()                 # fresh value 1 of no session: refused, answered
+        s2.heartbeat()                 # fresh value 1 of no challenge: refused, answered
         assert dev.frames(1, timeout_s=0.3) == []
         dev.status()
         _receive(s2, lambda: s2.dev is not None)
-        assert s2.sec.session == dev.sec.session and s2.sec.tx_fresh == ack
+        assert s2.sec.challenge == dev.sec.challenge and s2.sec.tx_fresh == ack
         s2.ready = True
         s2.heartbeat()
         hb = dev.frames(1)[0]
@@ -372,27 +372,27 @@ def test_v2_host_continues_its_counter_above_the_devices_ack(v2):
 
 
 def test_v2_a_device_restart_is_a_new_session_learnt_after_a_lost_link(v2):
-    """A device that restarts draws a new challenge: the host, locked to the old session,
-    refuses its frames until the link counts as lost; then it learns the new session from
-    the device's answer, and its HOST_READY of that session starts the device again."""
+    """A device that restarts draws a new challenge: the host, locked to the old challenge,
+    refuses its frames until the link counts as lost; then it learns the new challenge from
+    the device's answer, and its HOST_READY of that challenge starts the device again."""
     s, dev, port, _tmp = v2
     _started(s, dev, port)
-    old = dev.sec.session
+    old = dev.sec.challenge
     dev.sec = SecureLink(dev.sec.ring, DEVICE)            # the restart
-    assert dev.sec.session != old
+    assert dev.sec.challenge != old
     dev.status()
     dev.meas(3)
     s.receive(0.2)
-    assert s.sec.session == old and s.k == 0 and s.sec.replayed == 2
+    assert s.sec.challenge == old and s.k == 0 and s.sec.replayed == 2
     s.last_meas = time.monotonic() - 1.0
     s.check_link(time.monotonic())                        # lost: commands passive
     assert s.link_lost and not s.sec.locked
-    assert dev.frames(1, timeout_s=0.3) == []             # of the old session: refused
+    assert dev.frames(1, timeout_s=0.3) == []             # of the old challenge: refused
     dev.status()
-    _receive(s, lambda: s.sec.session == dev.sec.session)
+    _receive(s, lambda: s.sec.challenge == dev.sec.challenge)
     s.heartbeat()
     hb = dev.frames(1)[0]
-    assert hb.payload.flags & Flag.HOST_READY and hb.sec.session == dev.sec.session
+    assert hb.payload.flags & Flag.HOST_READY and hb.sec.challenge == dev.sec.challenge
     dev.meas(3)
     _receive(s, lambda: s.k == 3)
     assert s.sec.locked

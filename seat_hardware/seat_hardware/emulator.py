@@ -41,11 +41,11 @@ with one payload bit flipped and the CRC recomputed, sent before the frame).
 
 The link speaks protocol version 2 (:mod:`.secure`) with the key(s) of ``--key-file``: a
 frame whose MAC fails is counted ``auth_failed``, one that is authentic but not fresh (of
-another session, seen before, or older than the 64-value window) ``replayed``; neither is
+another challenge, seen before, or older than the 64-value window) ``replayed``; neither is
 applied, neither moves the address it sends to, and the watchdog counts from the newest
 *accepted* command. An authentic frame older than the newest but never seen was reordered
 on the link: counted as such, not applied. An authentic frame it refuses is answered with one status frame (at most 10 per
-second) to its sender, so that a host that restarted learns the session and where its
+second) to its sender, so that a host that restarted learns the challenge and where its
 counter stands. ``--insecure-link`` speaks version 1 instead (no authentication; a warning
 at start). ``--record PATH`` writes the device's own record of each step (k, u applied,
 reason code) as a ``.npy`` array at exit.
@@ -344,7 +344,7 @@ class Emulator:
 
     def _answer(self, addr, kid: int) -> None:
         """One status frame to the sender of an authentic frame that was refused (a host
-        that restarted learns the session and ``ack_freshness``), at most 10 per second."""
+        that restarted learns the challenge and ``ack_freshness``), at most 10 per second."""
         now = time.monotonic()
         if now < self._next_answer:
             return

@@ -8,9 +8,9 @@ Two versions share the header and the payloads. Every integer and float is
 
 A version 2 frame (the default; :mod:`.secure` makes and checks its security fields) is::
 
-    header (16 B) | payload (length B) | session u64 | freshness u64 | key id u32 | MAC (8 B) | CRC-32 (4 B)
+    header (16 B) | payload (length B) | challenge u64 | freshness u64 | key id u32 | MAC (8 B) | CRC-32 (4 B)
 
-with the MAC over every byte before it (header, payload, session, freshness, key id) and the
+with the MAC over every byte before it (header, payload, challenge, freshness, key id) and the
 CRC over every byte before it (docs/hardware.md, section 4, has the reasoning).
 
 =======  ====  ======  ================================================================
@@ -46,7 +46,7 @@ starts the device): ``u64 sample``, ``u32 period_ns``, ``u16 flags``, ``u16 faul
 ``u32`` counters (wrapping): watchdog_trips, frames_rx, frames_tx, crc_errors, bad_frames,
 seq_lost, seq_reordered, cmd_fresh, cmd_held, passive_steps, saturated, overruns,
 cmd_rejected; version 2 adds ``u64 ack_freshness``, the newest freshness value the sender
-accepted from its peer in this session (a host that restarts continues above it), and two
+accepted from its peer in this challenge (a host that restarts continues above it), and two
 ``u32`` counters of refused frames: auth_failed (MAC wrong), replayed (not fresh).
 
 Decoding checks, in order: magic, length <= MAX_PAYLOAD, complete frame, CRC, version (one
@@ -91,7 +91,7 @@ _MEAS = struct.Struct("<QHHfffff")
 _STATE = struct.Struct("<8d")
 _STATUS = struct.Struct("<QIHH13I")
 _STATUS2 = struct.Struct("<QIHH13IQII")
-#: version 2 security fields after the payload: session, freshness, key id (then the MAC)
+#: version 2 security fields after the payload: challenge, freshness, key id (then the MAC)
 SEC_FIELDS = struct.Struct("<QQI")
 MAC_SIZE = 8                     # the MAC truncated to 64 bits [bytes]
 HEADER_SIZE = _HEADER.size       # 16
@@ -242,7 +242,7 @@ Payload = Union[Command, Measurement, Status]
 class SecInfo(NamedTuple):
     """The security fields of a version 2 frame, and the bytes its MAC covers."""
 
-    session: int
+    challenge: int
     freshness: int
     key_id: int
     mac: bytes
@@ -369,9 +369,9 @@ def _body(data, offset: int, version: int, ftype: int, length: int, seq: int,
     sec = None
     if version == VERSION_V2:
         q = p + length
-        session, fresh, key_id = SEC_FIELDS.unpack_from(data, q)
+        challenge, fresh, key_id = SEC_FIELDS.unpack_from(data, q)
         q += SEC_FIELDS.size
-        sec = SecInfo(session, fresh, key_id, bytes(data[q:q + MAC_SIZE]),
+        sec = SecInfo(challenge, fresh, key_id, bytes(data[q:q + MAC_SIZE]),
                       bytes(data[offset:q]))
     if ftype is FrameType.COMMAND:
         ref, mode, flags, _res, value = _COMMAND.unpack_from(data, p)

@@ -3,16 +3,16 @@ SecOC (a freshness value and a truncated MAC on every frame). No ROS.
 
 Each frame carries, after its payload (:mod:`.protocol`)::
 
-    session u64 | freshness u64 | key id u32 | MAC 8 B | (CRC-32)
+    challenge u64 | freshness u64 | key id u32 | MAC 8 B | (CRC-32)
 
-* **session**: the device's challenge, 64 random bits drawn when the device starts. The
+* **challenge**: the device's challenge, 64 random bits drawn when the device starts. The
   device puts it in every frame it sends; the host puts in every frame the challenge it
-  answers. A frame of another session (an old handshake, a frame captured before the device
+  answers. A frame of another challenge (an old handshake, a frame captured before the device
   restarted) is refused.
-* **freshness**: a 64-bit counter per direction and session, +1 per frame sent, never
+* **freshness**: a 64-bit counter per direction and challenge, +1 per frame sent, never
   reused; a receiver accepts a frame only if it is newer than the newest one it accepted.
   The device's status frames carry ``ack_freshness`` (the newest host value it accepted), so
-  a host that restarts within a session continues above it.
+  a host that restarts within a challenge continues above it.
 * **key id**: which of the device's keys (up to two, during a rotation) made the MAC; the
   first 4 bytes of SHA-256("seatstack key id" | key), which says nothing useful about the
   key.
@@ -56,7 +56,7 @@ class KeyFileError(ValueError):
 
 
 class FreshnessExhausted(RuntimeError):
-    """A sender used its last freshness value of the session (2**64 - 1): it stops."""
+    """A sender used its last freshness value of the challenge (2**64 - 1): it stops."""
 
 
 class Auth(enum.IntEnum):
@@ -64,9 +64,9 @@ class Auth(enum.IntEnum):
 
     OK = 0            # authentic and fresh (the newest so far): act on it
     AUTH_FAILED = 1   # no frame of this key: wrong key, altered bytes, unknown key id
-    REPLAYED = 2      # authentic but not fresh: of another session, seen before, or older
+    REPLAYED = 2      # authentic but not fresh: of another challenge, seen before, or older
                       # than the window
-    LATE = 3          # authentic, of the session, never seen, but older than the newest:
+    LATE = 3          # authentic, of the challenge, never seen, but older than the newest:
                       # reordered on the link (counted as such, never acted on)
 
 
@@ -191,29 +191,29 @@ class SecureLink:
     ----------
     ring : KeyRing
     role : ``"host"`` or ``"device"``
-    session : int, optional
+    challenge : int, optional
         Device: its challenge (64 random bits by default). Host: learnt from the device.
 
     Notes
     -----
-    The device acts on a host frame only if it is authentic, of its session and fresher
+    The device acts on a host frame only if it is authentic, of its challenge and fresher
     than the last one it accepted. A frame older than the newest is told apart within a
     window of :data:`WINDOW` values: seen before (``replayed``) or not (``LATE``, reordered
     on the link; the caller counts it as a reorder and does not act on it). The host, until it is :attr:`locked` (its HOST_READY was
-    answered by a measurement), adopts the session of an authentic device *status* frame
+    answered by a measurement), adopts the challenge of an authentic device *status* frame
     and continues its own counter above that status's ``ack_freshness``; once locked it
-    accepts only its session. Counts ``auth_failed``, ``replayed`` and ``accepted``.
+    accepts only its challenge. Counts ``auth_failed``, ``replayed`` and ``accepted``.
     """
 
-    def __init__(self, ring: KeyRing, role: str, session: int | None = None) -> None:
+    def __init__(self, ring: KeyRing, role: str, challenge: int | None = None) -> None:
         if role not in (HOST, DEVICE):
             raise ValueError(f"role must be host or device, got {role!r}")
         self.ring = ring
         self.role = role
         self.host = role == HOST
-        if session is None:
-            session = int.from_bytes(os.urandom(8), "little") if not self.host else 0
-        self.session = session
+        if challenge is None:
+            challenge = int.from_bytes(os.urandom(8), "little") if not self.host else 0
+        self.challenge = challenge
         self.locked = not self.host
         self.tx_fresh = 0            # the last freshness value sent
         self.rx_fresh = 0            # the newest freshness value accepted from the peer
@@ -228,10 +228,10 @@ class SecureLink:
         """The security fields and MAC to append to ``data`` (header and payload); uses the
         next freshness value. ``kid``: seal with that key (default :attr:`tx_key`)."""
         if self.tx_fresh >= _MAX_FRESH:
-            raise FreshnessExhausted("freshness counter exhausted: a new session is needed")
+            raise FreshnessExhausted("freshness counter exhausted: a new challenge is needed")
         self.tx_fresh += 1
         kid = self.tx_key if kid is None else kid
-        fields = SEC_FIELDS.pack(self.session, self.tx_fresh, kid)
+        fields = SEC_FIELDS.pack(self.challenge, self.tx_fresh, kid)
         return fields + mac(self.ring.direction_key(kid, self.host), data + fields)
 
     def authentic(self, frame: Frame) -> bool:
@@ -246,9 +246,9 @@ class SecureLink:
     def fresh(self, frame: Frame) -> Auth:
         """For an authentic frame: OK (and remember it), LATE or REPLAYED."""
         sec = frame.sec
-        if sec.session != self.session:
+        if sec.challenge != self.challenge:
             if self.host and not self.locked and frame.type is FrameType.STATUS:
-                self.session = sec.session                       # a (new) device session
+                self.challenge = sec.challenge                       # a (new) device challenge
                 self.rx_fresh = sec.freshness
                 self._seen = 1
                 self.tx_fresh = frame.payload.ack_freshness

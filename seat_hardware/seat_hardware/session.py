@@ -351,7 +351,7 @@ class HostSession:
             self.quality.push(_OK_FRAME)
             if f.type is FrameType.MEASUREMENT:
                 if sec is not None:
-                    sec.locked = True    # the device runs this session: only it, from now
+                    sec.locked = True    # the device runs this challenge: only it, from now
                 self.on_measurement(f.payload, now)
             elif f.type is FrameType.STATUS:
                 self.on_status(f.payload)
@@ -521,7 +521,7 @@ class HostSession:
                     self.link_lost = True
                     self.c["link_lost_events"] += 1
                     if self.sec is not None:
-                        self.sec.locked = False  # a device that restarted has a new session
+                        self.sec.locked = False  # a device that restarted has a new challenge
                     self.port.report(
                         ERROR, f"link lost: no measurement from {self.link.describe()} for "
                         f"{age * 1e3:.0f} ms; commanding passive (u = 0)")
