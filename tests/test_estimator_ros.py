@@ -118,13 +118,14 @@ def real_seat_run(tmp_path_factory):
     import signal
 
     from conftest import ProcessGroup
-    from test_driver_ros import _log, _params, _start_graph, _wait_for
+    from test_driver_ros import _key, _log, _params, _start_graph, _wait_for
     tmp = tmp_path_factory.mktemp("real_seat")
+    key = _key(tmp)
     procs = ProcessGroup()
     try:
         # lockstep: the device steps once the answer to its sample arrived
         emu = procs.python("-m", "seat_hardware.emulator", "--port", "0", "--no-state",
-                           "--lockstep",
+                           "--lockstep", "--key-file", key,
                            "--road-class", SCENARIO["road"], "--seed", str(SCENARIO["seed"]),
                            "--speed", str(SCENARIO["speed_kmh"]),
                            "--duration-s", str(SCENARIO["duration_s"]),
@@ -136,7 +137,8 @@ def real_seat_run(tmp_path_factory):
                   "/seat/actuator_cmd:geometry_msgs/msg/Vector3Stamped",
                   "/seat/applied:geometry_msgs/msg/Vector3Stamped",
                   "/diagnostics:diagnostic_msgs/msg/DiagnosticArray"]
-        pf = _params(tmp, {"port": port, "lockstep": True, "min_subscribers": 2},
+        pf = _params(tmp, {"port": port, "lockstep": True, "min_subscribers": 2,
+                           "key_file": key},
                      {"estimator": "kalman", "lockstep": True}, topics)
         g = _start_graph(procs, tmp, pf)
         assert g["driver"].wait(timeout=300) == 0, (tmp / "driver.log").read_text()[-2000:]

@@ -527,7 +527,8 @@ def test_emulator_builds_the_node_road(monkeypatch):
     from road_profile.nodes.road_node import ROAD_PARAMS, road_from_params
     from seat_hardware import emulator as em
     cfg = em.parse_args(["--road-class", "D", "--seed", "3", "--road-event",
-                         "pothole:d=0.05,l=0.6@120", "--transport", "udp", "--port", "0"])
+                         "pothole:d=0.05,l=0.6@120", "--transport", "udp", "--port", "0",
+                         "--insecure-link"])   # (no link is opened here)
     monkeypatch.setattr(em.Emulator, "_open_link", lambda self: None)
     emu = em.Emulator(cfg)
     node_cfg = {s.name: s.default for s in ROAD_PARAMS}
