@@ -258,6 +258,11 @@ def inject_imu(args) -> int:
     from sensor_msgs.msg import Imu
     node = rclpy.create_node("fault_injector_imu")
     pub = node.create_publisher(Imu, "seat/imu", _qos(True, 12000))
+    # stamped on the plant's own sample clock (its newest state), not on the wall clock: a
+    # plant whose first answer came late runs its stamps behind the wall clock, and a
+    # "backwards" sample must be behind what the monitor has seen, whatever that lag
+    plant = _LatestState(node)
+    spinner = _spin_in_background(rclpy, node)
     _wait_matched(pub, args.subscribers, stop)
     sent: dict[str, int] = {}
 
@@ -266,7 +271,7 @@ def inject_imu(args) -> int:
         m.header.frame_id = "seat_link"
         m.orientation_covariance[0] = -1.0
         m.angular_velocity_covariance[0] = -1.0
-        now = time.time_ns()
+        now = plant.stamp_ns or time.time_ns()
         m.header.stamp = _stamp(now)
         m.linear_acceleration.z = 9.80665
         if kind == "nan":
@@ -302,6 +307,7 @@ def inject_imu(args) -> int:
         time.sleep(args.gap)
     time.sleep(1.0)   # let the reliable writer deliver the last samples
     _write_log(args.log, {"sent": sent, "blocks": blocks})
+    spinner.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()
     return 0
