@@ -25,8 +25,22 @@ __all__ = ["DEFAULT_RESULTS_DIR", "machine", "commit", "write_results", "markdow
 DEFAULT_RESULTS_DIR = Path("benchmarks") / "results"
 
 
+def _load() -> float | None:
+    try:
+        return round(os.getloadavg()[0], 2)
+    except OSError:
+        return None
+
+
+#: the 1-minute load average when the benchmark started (this module is imported at its start)
+_LOAD_AT_START = _load()
+
+
 def machine() -> dict:
-    """What the figures were measured on: host, CPUs, CPU model, kernel, Python."""
+    """What the figures were measured on: host, CPUs, CPU model, kernel, Python, and the
+    1-minute load average when the benchmark started (``load_1min_at_start``: other work on
+    the machine; near or above the CPU count, the timing figures are a busy day's) and when
+    the results were written (``load_1min``, the benchmark's own load included)."""
     model = ""
     try:
         with open("/proc/cpuinfo", encoding="utf-8") as fh:
@@ -37,7 +51,8 @@ def machine() -> dict:
     except OSError:
         pass
     return {"hostname": socket.gethostname(), "cpus": os.cpu_count(), "cpu_model": model,
-            "kernel": platform.release(), "python": platform.python_version()}
+            "kernel": platform.release(), "python": platform.python_version(),
+            "load_1min_at_start": _LOAD_AT_START, "load_1min": _load()}
 
 
 def commit(cwd: str | os.PathLike | None = None) -> str:
@@ -110,9 +125,12 @@ def write_results(name: str, figures: Mapping, rows: Sequence[Mapping] = (), *,
     js.write_text(json.dumps({**meta, "figures": _jsonable(figures)}, indent=1) + "\n",
                   encoding="utf-8")
     m = meta["machine"]
+    load_txt = ("" if m.get("load_1min_at_start") is None
+                else f"; load average {m['load_1min_at_start']} at the start")
     lines = [f"# {title or name}", "",
              f"`{cmd}` at commit `{meta['commit']}`, {meta['date']}, on {m['hostname']} "
-             f"({m['cpus']} CPUs{', ' + m['cpu_model'] if m['cpu_model'] else ''}). "
+             f"({m['cpus']} CPUs{', ' + m['cpu_model'] if m['cpu_model'] else ''}"
+             f"{load_txt}). "
              f"Every figure: [{js.name}]({js.name}).", ""]
     table = markdown_table(rows, columns)
     if table:
