@@ -15,6 +15,7 @@ CORE = [
     "seat_common.interfaces", "seat_common.paramspec", "seat_common.bag", "seat_common.cdr",
     "seat_common.csvtable", "seat_common.loop", "seat_sim.device",
     "seat_hardware.protocol", "seat_hardware.transport", "seat_hardware.emulator",
+    "seat_hardware.session", "seat_hardware.secure",
     "seat_canopen.bus", "seat_canopen.cia402", "seat_canopen.faults", "seat_canopen.hub",
     "seat_canopen.drive", "seat_canopen.link", "seat_canopen.driver", "seat_canopen.buslog",
     "seat_canopen.nodes.canopen_params", "seatstack.launch.canopen",
@@ -22,6 +23,9 @@ CORE = [
     "road_profile.csv_road",
     "seat_control.lqr", "seat_control.controllers", "seat_control.closed_loop",
     "seat_control.comfort", "seat_control.comfort.shock", "seat_control.level",
+    "seat_control.comfort.monitor", "seat_telemetry.batching", "seat_telemetry.discovery",
+    "seat_control.runtime", "seat_control.drive_end", "seat_control.nodes.controller_params",
+    "seat_sim.drive", "seat_sim.road_ring", "seat_sim.nodes.sim_params", "seat_common.lockstep",
 ]
 #: The offline packages (a laptop without ROS installs them): every module of them.
 OFFLINE_PACKAGES = ("seat_study", "seat_analysis")

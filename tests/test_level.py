@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from seat_control.controllers import CONTROLLERS, make_controller
+from seat_control.controllers import CONTROLLERS, LEVEL_CORNER_OWN, level_for, make_controller
 from seat_control.errors import DesignError
 from seat_control.level import DEFAULT_LEVEL_CORNER_HZ, LEVEL_DAMPING, LevelReference
 from seat_control.level import level_relative, level_state
@@ -84,6 +84,23 @@ def test_bad_corner_is_refused(corner):
         LevelReference(corner)
 
 
+def test_each_controller_has_its_own_corner_by_default():
+    """None and -1 (the node's default) give a law its own corner: 0.15 Hz, the PID's lower
+    (its level cost, docs/controllers.md); the paper's law and the passive seat none; an
+    explicit corner wins; a negative corner other than -1 is refused."""
+    for name in CONTROLLERS:
+        own = level_for(name).corner_hz
+        assert level_for(name, LEVEL_CORNER_OWN).corner_hz == own
+        if name in ("lqr-paper", "passive"):
+            assert own == 0.0 and level_for(name, 0.3).corner_hz == 0.0
+        else:
+            assert own == (0.135 if name == "pid" else DEFAULT_LEVEL_CORNER_HZ)
+            assert level_for(name, 0.3).corner_hz == 0.3
+    assert make_controller("pid").level.corner_hz == 0.135
+    with pytest.raises(DesignError, match="level_corner_hz"):
+        level_for("pid", -0.5)
+
+
 @pytest.mark.parametrize("name", CONTROLLERS)
 def test_a_constant_road_level_changes_no_command(name):
     """The same road 2 m higher (and the bus on it): every controller but the paper's gives
@@ -145,3 +162,19 @@ def test_a_drive_starting_on_a_hill_starts_at_rest():
     b = run_scenario(sc, z + 5.0)
     np.testing.assert_allclose(b.trajectory.u, a.trajectory.u, rtol=0, atol=1e-9)
     assert np.array_equal(b.trajectory.x[0], equilibrium_state(z[0] + 5.0))
+
+
+def test_warming_up_the_filter_leaves_its_level_and_estimate_untouched():
+    """warm_up compiles on scratch copies: a filter warmed up answers a measurement exactly
+    as one that was not (the level reference still starts at the first estimate)."""
+    from seat_control.controllers import make_controller
+    from seat_control.estimation import design_kalman, seat_kit
+    from seat_control.kalman import SteadyStateKalman
+    from seat_sim.params import BusSeatParams
+    law = make_controller("lqr")
+    kd = design_kalman(BusSeatParams(), seat_kit(False), speed_kmh=80.0, dt_s=1e-3)
+    warm, cold = SteadyStateKalman(kd, law), SteadyStateKalman(kd, law)
+    warm.warm_up()
+    np.testing.assert_array_equal(warm.level_s, cold.level_s)
+    y = np.array([0.3, 0.004, -0.2])
+    assert [warm.step(y) for _ in range(5)] == [cold.step(y) for _ in range(5)]
