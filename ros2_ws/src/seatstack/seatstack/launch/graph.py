@@ -65,6 +65,8 @@ DRIVER_NODE = NodeSpec("seat_driver", "seat_hardware.nodes.driver_node",
 #: (seatstack.launch.canopen; docs/hardware.md, "CANopen")
 CANOPEN_NODE = NodeSpec("seat_canopen", "seat_canopen.nodes.canopen_driver_node",
                         "seat_canopen.nodes.canopen_params:CANOPEN_PARAMS")
+#: ``--plant canopen --lockstep``: the heartbeat consumer times of host and drive [ms]
+LOCKSTEP_HEARTBEAT_MS = 1000
 #: the plant kinds of ``--plant`` and the node of each
 PLANTS = {"sim": "seat_sim", "driver": "seat_driver", "canopen": "seat_canopen"}
 
@@ -278,6 +280,12 @@ def build_params(opt: RunOptions) -> dict[str, dict]:
     merged["seat_canopen"].setdefault("min_subscribers", 2)
     if opt.no_state:
         merged["seat_canopen"]["state_block"] = False
+    if opt.lockstep:
+        # lockstep runs as fast as the machine lets it, and waits out any stall of it: the
+        # heartbeats of host and drive are watched on the wall clock, so on a loaded machine
+        # give them the room the rest of the lockstep graph has (a params file's values win)
+        merged["seat_canopen"].setdefault("consumer_ms", LOCKSTEP_HEARTBEAT_MS)
+        merged["seat_canopen"].setdefault("drive_timeout_ms", LOCKSTEP_HEARTBEAT_MS)
     merged["lqr_controller"]["controller"] = opt.controller
     if opt.estimator is not None:
         merged["lqr_controller"]["estimator"] = opt.estimator
