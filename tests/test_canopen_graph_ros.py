@@ -179,3 +179,20 @@ def test_no_state_and_kalman_drive_from_the_bus_signals_alone(no_state):
     print(f"\na_w over the bus (--no-state, Kalman, lockstep) {aw:.6f} m/s^2; offline "
           f"filter {off:.6f}")
     assert aw == pytest.approx(off, rel=2e-3)
+
+
+def test_an_identity_mismatch_stops_the_run_in_one_line_with_no_process_left(tmp_path):
+    import psutil
+    params = tmp_path / "p.yaml"
+    params.write_text("seat_canopen:\n  ros__parameters:\n    product_code: 4660\n")
+    d = tmp_path / "run"
+    p = subprocess.run([*SEATSTACK, "run", "--quiet", "--no-rt", "--plant", "canopen",
+                        "--duration", "2", "--params", str(params), "--bag", str(d)],
+                       capture_output=True, text=True, timeout=300, env=dict(os.environ))
+    assert p.returncode != 0
+    err = [ln for ln in (p.stdout + p.stderr).splitlines() if ln.startswith("ERROR:")]
+    assert len(err) == 1 and "identity mismatch, 0x1018 product_code is 0x00005EA7, " \
+        "expected 0x00001234" in err[0], p.stdout[-2000:] + p.stderr[-2000:]
+    left = [q for q in psutil.process_iter(["cmdline"])
+            if any(str(d) in a for a in (q.info["cmdline"] or []))]
+    assert not left, [q.info["cmdline"] for q in left]

@@ -84,7 +84,20 @@ def bring_up(launcher: ProcessLauncher, names: tuple[str, ...], timeout_s: float
                 if not ok:
                     if launcher.failed():
                         return False
-                    raise LaunchError(f"{name} refused {verb} ({before} -> {after}); see "
+                    why = _refusal(launcher.log_dir / (name + ".log"), verb)
+                    raise LaunchError(f"{name} refused {verb} ({before} -> {after})"
+                                      + (f": {why}" if why else "") + "; see "
                                       f"{launcher.log_dir / (name + '.log')}")
                 log(f"lifecycle: {name} {before} -> {after}")
     return True
+
+
+def _refusal(log_path, verb: str) -> str:
+    """The reason the node logged for refusing ``verb`` (ManagedNode's one line), or ""."""
+    import re
+    try:
+        text = log_path.read_text(errors="replace")
+    except OSError:
+        return ""
+    found = re.findall(rf"lifecycle: {verb} refused in state \w+: (.*)", text)
+    return found[-1].strip() if found else ""
