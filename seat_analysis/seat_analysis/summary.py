@@ -71,7 +71,8 @@ def summarize_run(run_dir: Path, opt=None, offline: bool = True, estimator: str 
                        # answers per second of plant time (in lockstep the wall clock
                        # says nothing about the loop): distinct states answered
                        "command": rate_hz(np.unique(d.cmd_stamp_ns[~d.cmd_notice]))}
-    sim = d.last_diagnostic("seat_sim") or d.last_diagnostic("seat_driver")
+    sim = (d.last_diagnostic("seat_sim") or d.last_diagnostic("seat_driver")
+           or d.last_diagnostic("seat_canopen"))
     if sim:
         out["sim"] = sim["values"]
     if len(d.applied_why):
@@ -138,7 +139,8 @@ def _summarize_long(run_dir: Path, opt) -> dict:
                  "comfort": classify(aw) if aw is not None else ["no data"],
                  "mtvv": last("mtvv"), "vdv": last("vdv"), "u_max_abs": None,
                  "fa_max_abs": None, "rates_hz": rates}
-    sim = d.last_diagnostic("seat_sim") or d.last_diagnostic("seat_driver")
+    sim = (d.last_diagnostic("seat_sim") or d.last_diagnostic("seat_driver")
+           or d.last_diagnostic("seat_canopen"))
     if sim:
         out["sim"] = sim["values"]
     return out

@@ -16,8 +16,9 @@ from seat_common.interfaces import TOPICS
 __all__ = ["PLANT_NODES", "END_OF_DRIVE_WAIT_S", "drive_end_text", "StaleVerdict",
            "PlantWatch", "controller_status"]
 
-#: The plant nodes (the simulator, the hardware driver) whose status says the drive ended.
-PLANT_NODES = ("seat_sim", "seat_driver")
+#: The plant nodes (the simulator, the hardware and CANopen drivers) whose status says the
+#: drive ended.
+PLANT_NODES = ("seat_sim", "seat_driver", "seat_canopen")
 #: How long a stale state waits for the plant's word before it is an ERROR [s]: a plant
 #: sends its last status right after its last state (the driver after flushing its samples);
 #: a plant that stops mid-drive sends none, and a state that comes again decides at once.

@@ -44,7 +44,7 @@ SILENT_S = 3.0
 #: milliseconds of counts is noise (once: "command 673568.0 Hz")
 MIN_RATE_WINDOW_S = 0.5
 
-_PLANTS = ("seat_sim", "seat_driver")
+_PLANTS = ("seat_sim", "seat_driver", "seat_canopen")
 
 
 def status_from_msg(st) -> dict:
