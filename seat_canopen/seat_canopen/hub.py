@@ -101,7 +101,7 @@ _SOCKETCAND_SETTLE_S = 0.05
 
 class _Client:
     __slots__ = ("sock", "name", "inbuf", "out", "held", "frames_in", "frames_out",
-                 "socketcand", "ready_at")
+                 "socketcand", "ready_at", "writing")
 
     def __init__(self, sock: socket.socket, name: str, socketcand: bool) -> None:
         self.sock, self.name = sock, name
@@ -110,6 +110,7 @@ class _Client:
         self.held = bytearray()       # socketcand: frames until its handshake has settled
         self.frames_in = 0            # frames it put on the bus
         self.frames_out = 0           # frames of the others handed to its socket
+        self.writing = False          # registered for EVENT_WRITE (its buffer is not empty)
         self.socketcand = socketcand
         self.ready_at = 0.0 if not socketcand else float("inf")
 
@@ -138,6 +139,7 @@ class Hub:
         self.log_path = log_path
         self.clients: list[_Client] = []
         self.gone: list[dict] = []    # the counters of each client that left
+        self._dirty: dict[_Client, None] = {}   # clients with frames to send, in order
         self.ctl_clients: dict[socket.socket, bytearray] = {}
         self._pending: list[tuple[float, int, _Client | None, can.Message]] = []
         self._n = 0
@@ -201,26 +203,38 @@ class Hub:
                     line = line or format_slcan(msg)
                     c.out += line
                     c.frames_out += 1
-                self._flush(c)
+                self._dirty[c] = None          # sent once this read's frames are all in
         self.c["frames_bus"] += 1
         if self.log is not None:
             self.log.on_message_received(msg)
             self.c["frames_logged"] += 1
 
     def _flush(self, c: _Client) -> None:
-        try:
-            n = c.sock.send(c.out)
-            del c.out[:n]
-        except BlockingIOError:
-            pass
-        except OSError:
-            self._drop(c)
-            return
-        ev = selectors.EVENT_READ | (selectors.EVENT_WRITE if c.out else 0)
-        try:
-            self.sel.modify(c.sock, ev, c)
-        except (KeyError, ValueError):
-            pass
+        if c.out:
+            try:
+                n = c.sock.send(c.out)
+                del c.out[:n]
+            except BlockingIOError:
+                pass
+            except OSError:
+                self._drop(c)
+                return
+        writing = bool(c.out)
+        if writing != c.writing:                # only when the write interest changes
+            c.writing = writing
+            ev = selectors.EVENT_READ | (selectors.EVENT_WRITE if writing else 0)
+            try:
+                self.sel.modify(c.sock, ev, c)
+            except (KeyError, ValueError):
+                pass
+
+    def _flush_dirty(self) -> None:
+        """Send what the frames just forwarded put in each client's buffer: one send per
+        client and read, not one per frame."""
+        dirty, self._dirty = self._dirty, {}
+        for c in dirty:
+            if c in self.clients:
+                self._flush(c)
 
     # ------------------------------------------------------------------ clients
     def _accept(self, srv: socket.socket, control: bool, socketcand: bool = False) -> None:
@@ -362,6 +376,7 @@ class Hub:
             while self._pending and self._pending[0][0] <= now:
                 _t, _n, src, msg = heapq.heappop(self._pending)
                 self._deliver(src, msg)
+            self._flush_dirty()
             if self._pending:
                 timeout = min(timeout, max(0.0, self._pending[0][0] - now))
             for c in self.clients:
@@ -375,6 +390,7 @@ class Hub:
                         timeout = min(timeout, c.ready_at - now)
             for msg in self.faults.babble(self.now_s()):
                 self._on_frame(None, msg)
+            self._flush_dirty()
             if self.faults.babbling:
                 timeout = min(timeout, self.faults.babble_period_s)
             for key, ev in self.sel.select(timeout):
@@ -390,6 +406,7 @@ class Hub:
                 else:
                     if ev & selectors.EVENT_READ:
                         self._read(d)
+                        self._flush_dirty()
                     if ev & selectors.EVENT_WRITE and d in self.clients:
                         self._flush(d)
 
