@@ -13,7 +13,7 @@ CORE = [
     "seat_sim.params", "seat_sim.model", "seat_sim.discrete", "seat_sim.kernels",
     "seat_sim.tyre", "seat_sim.paramspec",
     "seat_common.interfaces", "seat_common.paramspec", "seat_common.bag", "seat_common.cdr",
-    "seat_common.csvtable", "seat_common.loop", "seat_sim.device",
+    "seat_common.csvtable", "seat_common.loop", "seat_sim.device", "seat_common.publisher_pin",
     "seat_hardware.protocol", "seat_hardware.transport", "seat_hardware.emulator",
     "seat_hardware.session", "seat_hardware.secure",
     "road_profile.iso8608", "road_profile.synthesis", "road_profile.timebase",

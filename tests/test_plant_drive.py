@@ -133,14 +133,16 @@ def test_the_plant_says_what_it_waits_for_before_its_first_step():
     assert graph_missing(10, 1, 2, 2, True, 2) == ""
 
 
-def test_the_status_puts_a_conflict_before_anything_else():
-    c = dict(cmd_nan=0, cmd_foreign=0, cmd_frame=0, road_late=0)
-    base = dict(conflict="", actuator_on=True, lifecycle="active", stepping=True,
+def test_the_status_names_a_stranger_after_a_fail_passive():
+    c = dict(cmd_nan=0, cmd_foreign=0, cmd_frame=0, road_late=0, foreign_publisher=0)
+    base = dict(stranger="", actuator_on=True, lifecycle="active", stepping=True,
                 fail_passive=False, stalled="", waited_s=0.0, started=True, counters=c,
                 command_topic="seat/actuator_cmd")
     assert plant_status(**base) == ("OK", "running")
-    assert plant_status(**dict(base, conflict="/a, /b", fail_passive=True))[0] == "ERROR"
-    assert "several publishers" in plant_status(**dict(base, conflict="/a, /b"))[1]
+    err = "foreign publisher on seat/actuator_cmd (/x)"
+    assert plant_status(**dict(base, stranger=err)) == ("ERROR", err)
+    assert "fail-passive" in plant_status(**dict(base, stranger=err, fail_passive=True))[1]
+    assert plant_status(**dict(base, counters=dict(c, foreign_publisher=2)))[0] == "WARN"
     assert plant_status(**dict(base, actuator_on=False))[0] == "WARN"
     assert plant_status(**dict(base, stalled="the road", waited_s=6.0))[0] == "WARN"
     # the start-up is no warning: an ordinary drive ends without one (its timeout is)

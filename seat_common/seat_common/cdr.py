@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["read_diagnostic_array", "FAST_TYPES", "MAX_LAYOUTS", "CdrError", "Layout", "Walker", "RoadChunkReader",
+__all__ = ["read_diagnostic_array", "read_vector3_stamped", "FAST_TYPES", "MAX_LAYOUTS", "CdrError", "Layout", "Walker", "RoadChunkReader",
            "JointStateView", "JointStateReader", "decode_batch", "walk", "read_at"]
 
 #: Layouts per batch tried vectorised before finishing the batch message by message.
@@ -403,6 +403,32 @@ class RoadChunkReader:
         raw = np.frombuffer(data, dtype=np.uint8)
         return (keys, raw[keys].copy(), np.array(zpos, dtype=np.int64),
                 np.array(tpos, dtype=np.int64), np.array(has_z, dtype=bool), w.end)
+
+
+_V3S = {e: (struct.Struct(e + "iII"), struct.Struct(e + "ddd")) for e in "<>"}
+
+
+def read_vector3_stamped(data: bytes) -> tuple[int, int, str, float, float, float]:
+    """One ``geometry_msgs/Vector3Stamped`` from its CDR bytes, without a message object:
+    ``(stamp sec, stamp nanosec, frame_id, x, y, z)`` (the plant's command: u = z).
+
+    Raises
+    ------
+    CdrError
+        If the bytes are not a plain-CDR Vector3Stamped (truncated, wrong encapsulation).
+    """
+    n = len(data)
+    if n < 16 or data[0] != 0 or data[1] not in (0, 1):
+        raise CdrError(f"{n} bytes are not a plain-CDR Vector3Stamped")
+    head, vec = _V3S["<" if data[1] == 1 else ">"]
+    sec, nsec, slen = head.unpack_from(data, 4)
+    pos = 4 + 12 + slen                 # the string ends here; its NUL is inside slen
+    pos = 4 + (pos - 4 + 7) // 8 * 8    # the doubles align to 8 from the header's end
+    if slen < 1 or pos + 24 > n:
+        raise CdrError(f"{n} bytes are too short for a Vector3Stamped (frame_id {slen} B)")
+    x, y, z = vec.unpack_from(data, pos)
+    frame = data[16:16 + slen - 1].decode("utf-8", "replace")
+    return sec, nsec, frame, x, y, z
 
 
 def read_diagnostic_array(data: bytes) -> list[dict]:

@@ -13,7 +13,8 @@ __all__ = ["Topics", "TOPICS", "QosSpec", "CONTROL_PUB", "CONTROL_SUB", "LOCKSTE
            "CLOCK_QOS", "RECORDED_PUB", "RECORDED_SUB",
            "ROAD_QOS", "FRAME_SEAT", "FRAME_BODY", "COMMAND_TIMEOUT_S", "STATE_JOINTS",
            "RECORDED_TOPICS", "APPLIED_FRESH", "APPLIED_HELD", "APPLIED_PASSIVE",
-           "APPLIED_REFUSED", "APPLIED_CONFLICT", "APPLIED_INACTIVE", "APPLIED_REASONS",
+           "APPLIED_REFUSED", "APPLIED_CONFLICT", "APPLIED_INACTIVE", "APPLIED_FOREIGN",
+           "APPLIED_REASONS",
            "CMD_NOTICE_PASSIVE", "CMD_FALLBACK_LQR"]
 
 
@@ -78,11 +79,14 @@ APPLIED_FRESH = 0     # the command computed from state k
 APPLIED_HELD = 1      # no fresh command: the last one held (a missed step)
 APPLIED_PASSIVE = 2   # no fresh command for command_timeout_s (or none yet): u = 0
 APPLIED_REFUSED = 3   # the command answering state k was refused (NaN, wrong frame): held
-APPLIED_CONFLICT = 4  # several publishers on the command topic: u = 0
+APPLIED_CONFLICT = 4  # several publishers on the command topic: u = 0 (not produced since
+#                       the plant pins its controller's publisher: see APPLIED_FOREIGN)
 APPLIED_INACTIVE = 5  # the plant's command path is not active (lifecycle, lockstep start): u = 0
+APPLIED_FOREIGN = 6   # a command of a publisher other than the pinned controller was refused
+#                       since the last step; u is the controller's (fresh or held), unchanged
 APPLIED_REASONS = {APPLIED_FRESH: "fresh", APPLIED_HELD: "held", APPLIED_PASSIVE: "passive",
                    APPLIED_REFUSED: "refused", APPLIED_CONFLICT: "conflict",
-                   APPLIED_INACTIVE: "inactive"}
+                   APPLIED_INACTIVE: "inactive", APPLIED_FOREIGN: "foreign_publisher"}
 
 #: JointState names of /seat/state: position [m], velocity [m/s], effort [N].
 #: seat: z1, z1dot, Fa (actuator force); body: z2, z2dot, 0; wheel: z3, z3dot, Z_dyn.

@@ -32,10 +32,12 @@ import time
 
 import numpy as np
 
-from seat_common.interfaces import (APPLIED_FRESH, APPLIED_HELD, APPLIED_INACTIVE,
+from seat_common.interfaces import (APPLIED_FOREIGN, APPLIED_FRESH, APPLIED_HELD,
+                                    APPLIED_INACTIVE,
                                     APPLIED_PASSIVE, CMD_NOTICE_PASSIVE, COMMAND_TIMEOUT_S,
                                     FRAME_SEAT, TOPICS)
 from seat_common.paramspec import ParamSpec
+from seat_common.publisher_pin import PIN_PARAM, PublisherPin, parse_gid
 from seat_common.loop import LatencyRing
 from seat_sim.device import CommandRules, sample_of_stamp
 from seat_sim.params import TABLE1
@@ -103,6 +105,7 @@ SESSION_PARAMS = (
               lo=0.0),
     ParamSpec("require_controller", True,
               "start only once a command publisher and a state subscriber exist"),
+    PIN_PARAM,
     ParamSpec("min_subscribers", 1,
               "start only once /seat/state and /seat/imu each have this many subscribers",
               "", lo=0, hi=100),
@@ -218,7 +221,9 @@ class HostSession:
                       cmd_withheld=0, force_limited=0, passive_sent=0, heartbeats=0,
                       stale_events=0, link_fault_events=0, link_lost_events=0,
                       hw_watchdog_events=0, hw_fault_events=0, lost_contact_steps=0,
-                      lockstep_flush_timeouts=0, cmd_inactive=0)
+                      lockstep_flush_timeouts=0, cmd_inactive=0, cmd_conflicts=0)
+        # only the pinned controller's commands are offered (the node gives the GIDs)
+        self.pin = PublisherPin(parse_gid(cfg["command_publisher_gid"]))
         self.active = False           # lifecycle: HOST_READY and commands only while active
         self.active_since = 0.0       # monotonic time of the activation [s]
         self.alive = True             # the host is up (False: its heartbeat drops HOST_READY)
@@ -499,6 +504,8 @@ class HostSession:
             why = APPLIED_FRESH
         else:
             why = APPLIED_HELD
+        if self.rules.stranger_seen() and why in (APPLIED_FRESH, APPLIED_HELD):
+            why = APPLIED_FOREIGN        # a stranger's command was refused; u is the host's
         age = max(j - ref, 0) if ref >= self.rules.first else -1
         self.port.publish_applied(self.stamp0_ns + j * self.dt_ns, why, age, m.applied_u)
 
@@ -590,7 +597,8 @@ class HostSession:
         v = dict(self.c)
         rc = self.rules.counters
         v.update(cmd_nan=rc["cmd_nan"], cmd_clamped=rc["cmd_clamped"],
-                 cmd_foreign=rc["cmd_foreign"], cmd_late=rc["cmd_late"])
+                 cmd_foreign=rc["cmd_foreign"], cmd_late=rc["cmd_late"],
+                 foreign_publisher=rc["foreign_publisher"])
         v.update(frames_rx=st.frames, frames_tx=st.frames_tx, crc_errors=st.crc_errors,
                  version_errors=st.version_errors, bad_frames=st.bad_frames,
                  garbage_bytes=st.garbage_bytes, send_errors=st.send_errors,
@@ -648,6 +656,8 @@ class HostSession:
         if self.stale:
             return ERROR, (f"stale command: no fresh {TOPICS.command}; commanding "
                            "passive (u = 0)")
+        if self.pin.strangers:
+            return ERROR, self.pin.error(TOPICS.command)
         if stalled:
             return (WARN if waited_s >= 5.0 else OK,
                     f"lockstep: stalled {waited_s:.0f} s, waiting for {stalled}")
@@ -658,7 +668,7 @@ class HostSession:
         q = self.seq
         rc = self.rules.counters
         if (st.crc_errors or q.lost or q.reordered or rc["cmd_nan"] or rc["cmd_foreign"]
-                or self.c["cmd_frame"] or st.bad_frames):
+                or self.c["cmd_frame"] or st.bad_frames or rc["foreign_publisher"]):
             return WARN, "running; link errors or bad commands counted"
         sec, d = self.sec, self.dev
         if sec is None:

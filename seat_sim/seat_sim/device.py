@@ -23,8 +23,9 @@ import math
 
 import numpy as np
 
-from seat_common.interfaces import (APPLIED_CONFLICT, APPLIED_FRESH, APPLIED_HELD,
-                                    APPLIED_INACTIVE, APPLIED_PASSIVE, APPLIED_REFUSED)
+from seat_common.interfaces import (APPLIED_CONFLICT, APPLIED_FOREIGN, APPLIED_FRESH,
+                                    APPLIED_HELD, APPLIED_INACTIVE, APPLIED_PASSIVE,
+                                    APPLIED_REFUSED)
 
 from .discrete import discretize
 from .kernels import plant_step, seat_acceleration
@@ -63,7 +64,8 @@ class CommandRules:
         self.window = int(window)
         self.counters = dict(cmd_foreign=0, cmd_late=0, cmd_nan=0, cmd_clamped=0,
                              missed_steps=0, passive_steps=0, fail_passive_steps=0,
-                             fail_passive_events=0, conflict_steps=0, inactive_steps=0)
+                             fail_passive_events=0, conflict_steps=0, inactive_steps=0,
+                             foreign_publisher=0)
         self.restart(0)
 
     def restart(self, first: int) -> None:
@@ -75,6 +77,7 @@ class CommandRules:
         self.saturated = False         # it was limited
         self.refused = 0               # commands refused so far (foreign, NaN)
         self._refused_seen = 0
+        self._stranger = False         # a stranger's command was refused since the last step
         self.fail_passive = False      # in a fail-passive event (until a fresh command)
         self.timed_out = False         # the last step applied u = 0 by the timeout
 
@@ -103,6 +106,19 @@ class CommandRules:
         self.j, self.u, self.commanded_passive = j, u, passive
         return True
 
+    def refuse_stranger(self) -> None:
+        """A command from a publisher other than the pinned controller
+        (:class:`seat_common.publisher_pin.PublisherPin`): never applied, counted as
+        ``foreign_publisher``, and the next step's record says so (reason foreign_publisher)."""
+        self.counters["foreign_publisher"] += 1
+        self._stranger = True
+
+    def stranger_seen(self) -> bool:
+        """True once per step after :meth:`refuse_stranger` (for an adapter that decides
+        the reason itself, as the actuator driver does); clears the flag."""
+        seen, self._stranger = self._stranger, False
+        return seen
+
     def age(self, k: int) -> int:
         """Steps since the sample the newest accepted command answers (k + 1 - first if
         none was accepted)."""
@@ -112,12 +128,15 @@ class CommandRules:
                inactive: bool = False) -> tuple[float, int, int]:
         """The command applied over step k -> k+1: ``(u [-], reason code, age [steps])``,
         age -1 if no command was accepted yet. ``conflict`` (two commanders) forces u = 0.
+        A stranger's command refused since the last step (:meth:`refuse_stranger`) makes
+        the reason foreign_publisher unless u = 0 is passive; u is unchanged by it.
         ``inactive`` (the device's command path is off: a lifecycle deactivate) applies
         u = 0 whatever has arrived, and leaves the rest of the rules' state as it is.
         Sets :attr:`fail_passive` and :attr:`timed_out`; a new fail-passive event is counted
         once, until a fresh command ends it."""
         c = self.counters
         j = self.j
+        stranger = self.stranger_seen()
         if inactive:
             c["inactive_steps"] += 1
             return 0.0, APPLIED_INACTIVE, (k - j if j >= self.first else -1)
@@ -146,6 +165,8 @@ class CommandRules:
                 why = APPLIED_PASSIVE
         if self.commanded_passive and why != APPLIED_PASSIVE:
             why = APPLIED_PASSIVE      # the commander itself asked for u = 0 (u is 0)
+        if stranger and why != APPLIED_PASSIVE:
+            why = APPLIED_FOREIGN      # u is the controller's all the same
         if conflict:
             u = 0.0
             c["conflict_steps"] += 1

@@ -74,7 +74,8 @@ class PlantDrive:
     ``dt_ns`` [ns] the step; ``max_steps`` the drive's length (0: until stopped);
     ``record_timing``: keep each step's wake time and command latency [ns] (``rec_*``).
     The adapter sets ``running`` False to stop, ``actuator_on`` for the lifecycle's command
-    path and ``conflict`` while several publishers send commands (u = 0 then).
+    path; ``conflict`` (u = 0) is no longer set by the simulator, which refuses a stranger's
+    commands instead (:class:`seat_common.publisher_pin.PublisherPin`).
     """
 
     def __init__(self, device: SeatDevice, dt_ns: int, max_steps: int = 0,
@@ -353,25 +354,27 @@ class PlantDrive:
         return (what if waited_s >= LOCKSTEP_STALL_S else ""), waited_s
 
 
-def plant_status(*, conflict: str, actuator_on: bool, lifecycle: str, stepping: bool,
+def plant_status(*, stranger: str, actuator_on: bool, lifecycle: str, stepping: bool,
                  fail_passive: bool, stalled: str, waited_s: float, started: bool,
                  counters: dict, command_topic: str) -> tuple[str, str]:
-    """The plant's periodic status ``(level, text)``, level "OK", "WARN" or "ERROR"."""
-    if conflict:
-        return "ERROR", f"several publishers on {command_topic} ({conflict}): applying u = 0"
+    """The plant's periodic status ``(level, text)``, level "OK", "WARN" or "ERROR";
+    ``stranger``: the ERROR text while a foreign publisher is on the command topic."""
     if not actuator_on:
         return "WARN", (f"lifecycle {lifecycle}: command path off"
                         + (", applying u = 0" if stepping else ""))
     if fail_passive:
         return "ERROR", (f"stale command: no fresh {command_topic}; applying u = 0 "
                          "(fail-passive)")
+    if stranger:
+        return "ERROR", stranger
     if stalled:
         return ("WARN" if waited_s >= 5.0 else "OK",
                 f"lockstep: stalled {waited_s:.0f} s, waiting for {stalled}")
     if not started:     # the start-up (its timeout is an ERROR of the node)
         return "OK", "waiting for road and controller"
     c = counters
-    if c["cmd_nan"] or c["cmd_foreign"] or c["cmd_frame"] or c["road_late"]:
+    if (c["cmd_nan"] or c["cmd_foreign"] or c["cmd_frame"] or c["road_late"]
+            or c["foreign_publisher"]):
         return "WARN", "running; bad or foreign commands or late road samples counted"
     return "OK", "running"
 

@@ -35,7 +35,9 @@ from seat_common.node import (LOCKSTEP_CLOCK_PARAM, LOCKSTEP_STALL_S, LOCKSTEP_W
                               StartupError, apply_rt_params, apply_rt_settings,
                               declare_params, flush_publishers, mark_finished, qos_profile,
                               run_node, unacknowledged)
-from seat_common.polling import PolledSubscription, SubscriptionWaiter
+from seat_common.cdr import CdrError, read_vector3_stamped
+from seat_common.gid_take import GidSubscription, watch_publishers
+from seat_common.polling import SubscriptionWaiter
 from seat_hardware.nodes.samples import SamplePublishers
 
 __all__ = ["DriverNode", "DRIVER_PARAMS", "RAW_TOPICS", "main"]
@@ -81,8 +83,9 @@ class DriverNode(ManagedNode):
             self.clock_msg = Clock()
         self.clock_every = max(1, int(round(cfg["clock_period_s"] / self.s.dt_s)))
         self.diag = Diagnostics(self)
-        self.cmd_sub = PolledSubscription(self, Vector3Stamped, TOPICS.command,
-                                          qos_profile(CONTROL_SUB))
+        self.cmd_sub = GidSubscription(self, Vector3Stamped, TOPICS.command,
+                                       qos_profile(CONTROL_SUB))     # with the sender's GID
+        self.create_timer(0.1, self._check_command_publishers)
         self._running = True          # the node's life (on_exit ends it)
         self._link_up = False         # the link's threads run (configure .. cleanup)
         self._ending = False          # a cleanup is closing the link: the node stays up
@@ -154,8 +157,8 @@ class DriverNode(ManagedNode):
     def graph_ready(self) -> bool:
         cfg = self.cfg
         n_state = self.out.state.get_subscription_count()
-        ctrl_ok = (not cfg["require_controller"]) or (
-            self.count_publishers(TOPICS.command) > 0 and n_state > 0)
+        ctrl_ok = (not cfg["require_controller"]) or (       # the controller is pinned
+            self.s.pin.gid is not None and n_state > 0)
         n = cfg["min_subscribers"]
         return ctrl_ok and n_state >= n and self.out.imu.get_subscription_count() >= n
 
@@ -196,7 +199,7 @@ class DriverNode(ManagedNode):
     def _tx_loop(self) -> None:
         apply_rt_settings(self, self.cfg["rt_priority"], -1, False, threading.get_native_id())
         waiter = SubscriptionWaiter(self, [self.cmd_sub])
-        take = self.cmd_sub.take
+        take, admit = self.cmd_sub.take, self.s.pin.admit
         s = self.s
         next_hb = 0.0
         while self._running and self._link_up and self.context.ok():
@@ -206,10 +209,14 @@ class DriverNode(ManagedNode):
                     r = take()
                     if r is None:
                         break
-                    msg = r[0]
-                    st = msg.header.stamp
-                    v = s.offer(st.sec * 1_000_000_000 + st.nanosec, msg.header.frame_id,
-                                msg.vector.x, msg.vector.z, r[1]["received_timestamp"])
+                    if not admit(r[2]):
+                        s.rules.refuse_stranger()     # never forwarded (docs/safety.md)
+                        continue
+                    try:
+                        sec, nsec, frame, notice, _y, u = read_vector3_stamped(r[0])
+                    except CdrError:
+                        sec, nsec, frame, notice, u = 0, 0, "", 0.0, 0.0   # not this frame
+                    v = s.offer(sec * 1_000_000_000 + nsec, frame, notice, u, r[1])
                     if v is not None:
                         best = v
                 if best is not None:
@@ -220,6 +227,12 @@ class DriverNode(ManagedNode):
                 next_hb = now + HEARTBEAT_S
 
     # ------------------------------------------------------------------ diagnostics
+    def _check_command_publishers(self) -> None:
+        """Pin the controller; a stranger on the command topic: an ERROR naming it."""
+        if watch_publishers(self, self.s.pin, TOPICS.command) == "stranger":
+            self.s.c["cmd_conflicts"] += 1
+            self.report(ERROR, self.s.pin.error(TOPICS.command))
+
     def _publish_diagnostics(self) -> None:
         if self._closed:
             return

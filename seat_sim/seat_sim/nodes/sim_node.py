@@ -17,7 +17,7 @@ from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from seat_common.cdr import CdrError, RoadChunkReader
+from seat_common.cdr import CdrError, RoadChunkReader, read_vector3_stamped
 from seat_common.interfaces import (CLOCK_QOS, CMD_NOTICE_PASSIVE, CONTROL_SUB, FRAME_BODY,
                                     LOCKSTEP_SUB, RECORDED_PUB, ROAD_QOS, TOPICS)
 from seat_common.lifecycle import ManagedNode
@@ -27,7 +27,9 @@ from seat_common.messages import imu_template, state_template, tyre_template, ve
 from seat_common.node import (ERROR, OK, WARN, Diagnostics, apply_rt_params, declare_params,
                               flush_publishers, mark_finished, qos_profile, run_node,
                               unacknowledged)
-from seat_common.polling import PolledSubscription, SubscriptionWaiter
+from seat_common.gid_take import GidSubscription, watch_publishers
+from seat_common.polling import SubscriptionWaiter
+from seat_common.publisher_pin import PublisherPin, parse_gid
 from seat_sim.drive import PlantDrive, graph_missing, plant_status
 from seat_sim.kernels import warm_up
 from seat_sim.model import FA, Z1, Z1D, Z2, Z2D, Z3, Z3D
@@ -67,11 +69,12 @@ class SimNode(ManagedNode):
         self.pub_floor = self.create_publisher(Imu, TOPICS.floor_imu, q)
         self.pub_applied = self.create_publisher(Vector3Stamped, TOPICS.applied, q)
         self.diag = Diagnostics(self)
-        # commands are taken by the loop thread itself (seat_common.polling); lockstep:
-        # reliable, so no answer is ever lost; real time: best effort depth 1, never stale
-        self.cmd_sub = PolledSubscription(self, Vector3Stamped, TOPICS.command,
-                                          qos_profile(LOCKSTEP_SUB if cfg["lockstep"]
-                                                      else CONTROL_SUB))
+        # the loop thread takes commands with their publisher's GID (seat_common.gid_take):
+        # lockstep reliable (no answer lost), real time best effort depth 1 (never stale)
+        self.pin = PublisherPin(parse_gid(cfg["command_publisher_gid"]))  # ValueError: 1 line
+        self.cmd_sub = GidSubscription(self, Vector3Stamped, TOPICS.command,
+                                       qos_profile(LOCKSTEP_SUB if cfg["lockstep"]
+                                                   else CONTROL_SUB))
         self.waiter = None
         if cfg["lockstep"]:
             from rosgraph_msgs.msg import Clock
@@ -89,7 +92,6 @@ class SimNode(ManagedNode):
         self.exit_code = 0
         self._ending = False       # a cleanup is ending the drive: the node stays up
         self.create_timer(1.0, self._publish_diagnostics)
-        self.cmd_conflict = ""   # non-empty: more than one publisher on the command topic
         self.create_timer(0.1, self._check_command_publishers)
         self._thread = threading.Thread(target=self._loop, name="seat_sim_loop", daemon=True)
         self.get_logger().info(
@@ -108,37 +110,32 @@ class SimNode(ManagedNode):
                                       throttle_duration_sec=5.0)
 
     def take_commands(self) -> None:
-        """Hand the pending commands to the drive (loop thread)."""
-        c, frame = self.counters, self.cfg["frame_id"]
+        """Hand the pinned controller's pending commands to the drive (loop thread); refuse
+        and count every other publisher's."""
+        c, frame, rules, admit = self.counters, self.cfg["frame_id"], self.rules, self.pin.admit
         while (r := self.cmd_sub.take()) is not None:
-            msg = r[0]
+            if not admit(r[2]):
+                rules.refuse_stranger()     # never applied (docs/safety.md)
+                continue
             c["cmd_received"] += 1
-            if msg.vector.x == CMD_NOTICE_PASSIVE:
+            try:
+                sec, nsec, frame_id, notice, _y, u = read_vector3_stamped(r[0])
+            except CdrError:
+                frame_id, notice = None, 0.0    # malformed: counted as not for this frame
+            if notice == CMD_NOTICE_PASSIVE:
                 c["cmd_notices"] += 1   # the controller says it went passive: not an answer
-            elif msg.header.frame_id != frame:
+            elif frame_id != frame:
                 c["cmd_frame"] += 1     # not a command for this seat's frame
-                self.rules.refused += 1
+                rules.refused += 1
             else:
-                s = msg.header.stamp
-                self.drive.offer(s.sec * 1_000_000_000 + s.nanosec, msg.vector.z,
-                                 r[1]["received_timestamp"])
+                self.drive.offer(sec * 1_000_000_000 + nsec, u, r[1])
 
     def _check_command_publishers(self) -> None:
-        """Two publishers on the command topic must not fight over the seat: while more than
-        one exists the plant applies u = 0 and reports ERROR naming them."""
-        infos = self.get_publishers_info_by_topic(self.resolve_topic_name(TOPICS.command))
-        if len(infos) > 1:
-            names = ", ".join(sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}"
-                                     for i in infos))
-            if not self.cmd_conflict:
-                self.counters["cmd_conflicts"] += 1
-                self.cmd_conflict = names
-                self.diag.publish(ERROR, f"{len(infos)} publishers on {TOPICS.command} ({names}):"
-                                  " applying u = 0 until only one remains", dict(self.counters))
-        elif self.cmd_conflict:
-            self.cmd_conflict = ""
-            self.get_logger().info("single command publisher again; resuming control")
-        self.drive.conflict = bool(self.cmd_conflict)
+        """Pin the controller; while a stranger publishes commands: an ERROR naming it (its
+        commands are refused, control goes on)."""
+        if watch_publishers(self, self.pin, TOPICS.command) == "stranger":
+            self.counters["cmd_conflicts"] += 1
+            self.diag.publish(ERROR, self.pin.error(TOPICS.command), dict(self.counters))
 
     # ---------------------------------------------------------------- lifecycle
     def on_spin_start(self) -> None:
@@ -172,7 +169,8 @@ class SimNode(ManagedNode):
     def _wait_for_graph(self) -> bool:
         cfg, deadline = self.cfg, time.monotonic() + self.cfg["wait_for_graph_s"]
         while self.drive.running:
-            missing = graph_missing(self.drive.road.hi, self.count_publishers(TOPICS.command),
+            n_cmd = self.count_publishers(TOPICS.command) if self.pin.gid else 0  # pinned
+            missing = graph_missing(self.drive.road.hi, n_cmd,
                                     self.pub_state.get_subscription_count(),
                                     self.pub_imu.get_subscription_count(),
                                     cfg["require_controller"], cfg["min_subscribers"])
@@ -259,7 +257,7 @@ class SimNode(ManagedNode):
             values.update(lockstep=True, lockstep_waiting_for=stalled,
                           lockstep_waiting_s=round(waited_s, 1) if stalled else 0.0)
         level, msg = plant_status(
-            conflict=self.cmd_conflict, actuator_on=d.actuator_on,
+            stranger=self.pin.error(TOPICS.command), actuator_on=d.actuator_on,
             lifecycle=self.lifecycle_state, stepping=self._thread.is_alive(),
             fail_passive=self.rules.fail_passive, stalled=stalled, waited_s=waited_s,
             started=d.k >= 0, counters=self.counters, command_topic=TOPICS.command)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from seat_common.interfaces import COMMAND_TIMEOUT_S, FRAME_SEAT
 from seat_common.lockstep import LOCKSTEP_CLOCK_PARAM
 from seat_common.paramspec import LIFECYCLE_PARAMS, RT_PARAMS, ParamSpec
+from seat_common.publisher_pin import PIN_PARAM
 from seat_sim.paramspec import PLANT_PARAMS
 
 __all__ = ["SIM_PARAMS"]
@@ -28,6 +29,7 @@ SIM_PARAMS = PLANT_PARAMS + (
               "wait this long for the road (and controller) before starting", "s", lo=0.0),
     ParamSpec("require_controller", True,
               "start stepping only once a command publisher and a state subscriber exist"),
+    PIN_PARAM,
     ParamSpec("first_answer_wait_s", 10.0,
               "real time: publish state 0 and start the clock only once its answer has come "
               "(a clean start), waiting at most this long (0 = do not wait)", "s", lo=0.0,
