@@ -42,8 +42,9 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 from inject import CMD_BURST_U, CMD_VALUES, BagStates, Graph  # noqa: E402
 
-from seat_common.interfaces import (APPLIED_CONFLICT, APPLIED_FRESH, APPLIED_HELD,  # noqa: E402
-                                 APPLIED_PASSIVE, APPLIED_REFUSED, RECORDED_TOPICS, TOPICS)
+from seat_common.interfaces import (APPLIED_CONFLICT, APPLIED_FOREIGN, APPLIED_FRESH,  # noqa: E402
+                                 APPLIED_HELD, APPLIED_PASSIVE, APPLIED_REFUSED,
+                                 RECORDED_TOPICS, TOPICS)
 from seat_sim.params import TABLE1  # noqa: E402
 from seatstack.launch.graph import RunOptions  # noqa: E402
 from seatstack.soak import (ActuatorModel, applied_commands, passive_trips,  # noqa: E402
@@ -59,7 +60,7 @@ TIMEOUT_STEPS = 10          # command_timeout_s = 10 ms at 1 kHz
 KA = TABLE1.ka
 TOL = 1e-9
 #: steps that applied a command (the fresh one, or the one held)
-APPLYING = (APPLIED_FRESH, APPLIED_HELD, APPLIED_REFUSED)
+APPLYING = (APPLIED_FRESH, APPLIED_HELD, APPLIED_REFUSED, APPLIED_FOREIGN)
 #: steps that applied a command (fresh or held: not passive, not conflict) the plant must
 #: count on /diagnostics before a phase that follows a restart goes on: "control resumed"
 #: is then something the fixture saw, not a hope about the scheduling
@@ -221,9 +222,9 @@ def graph_run(tmp_path_factory):
         ph.data["ctl_at_rogue_start"] = d.last("lqr_controller")
         ph.t["rogue_start"] = _now()
         g.start("rogue", "-r", "__node:=rogue_controller", module=Graph.MODULES["controller"])
-        ph.data["conflict_status"] = g.wait("the plant's conflict ERROR", lambda: next(
+        ph.data["conflict_status"] = g.wait("the plant's foreign-publisher ERROR", lambda: next(
             (s for s in d.of("seat_sim", ph.t["rogue_start"])
-             if s["level"] == 2 and "publishers on" in s["message"]), None), 120,
+             if s["level"] == 2 and "foreign publisher on" in s["message"]), None), 120,
             need=("rogue", "sim"))
         ph.data["rogue_status"] = g.wait("the second controller publishing", lambda: next(
             (s for s in d.of("rogue_controller") if g.value(s, "commands") >= 300), None),
@@ -234,7 +235,7 @@ def graph_run(tmp_path_factory):
         ph.t["rogue_gone"] = _now()
         single = g.wait("the plant back to one publisher", lambda: next(
             (s for s in d.of("seat_sim", ph.t["rogue_gone"])
-             if "publishers" not in s["message"]), None), 60, need=("sim",))
+             if "foreign publisher" not in s["message"]), None), 60, need=("sim",))
         ph.t["rogue_single"] = single["t_ns"]
         resumed(single, single["t_ns"], "the plant applying commands again")
         ph.t["rogue_done"] = _now()
@@ -554,62 +555,43 @@ def test_restarted_controller_resumes_without_a_force_step(graph_run):
     assert fa_after < 0.8 * KA and u_after < 0.8
 
 
-def test_second_controller_is_detected_and_the_plant_goes_passive(graph_run):
+def test_second_controller_is_refused_and_control_goes_on(graph_run):
+    """The plant pinned the controller it was brought up with: a second one's commands are
+    refused (counted, reason foreign_publisher), an ERROR names it, and the pinned
+    controller's commands go on being applied (the rule before: u = 0 while both exist)."""
     g, ph, bag = graph_run
     ph.require("rogue")
     rec = bag.record(0)
     st = ph.data["conflict_status"]
-    assert "lqr_controller" in st["message"] and "rogue_controller" in st["message"], st
+    assert "rogue_controller" in st["message"] and "lqr_controller" in st["message"], st
     errs = [s for s in bag.diag_of("seat_sim") if s["level"] == 2
-            and "publishers on seat/actuator_cmd" in s["message"]
+            and "foreign publisher on seat/actuator_cmd" in s["message"]
             and s["t_ns"] > ph.t["rogue_start"]]
-    assert errs, "no conflict ERROR on /diagnostics in the bag"
-    # both were publishing: the second one counted its commands (the fixture waited for 300),
-    # the first one kept answering
+    assert errs, "no foreign-publisher ERROR on /diagnostics in the bag"
+    # both were publishing: the second one counted its commands (the fixture waited for
+    # 300), the first one kept answering
     assert g.value(ph.data["rogue_status"], "commands") >= 300
     assert g.value(ph.data["ctl_in_conflict"], "commands") > \
         g.value(ph.data["ctl_at_rogue_start"], "commands")
-    conflict = rec.why == APPLIED_CONFLICT
-    assert conflict.any(), "the record holds no step with the conflict reason"
-    # u = 0 on every such step (the rule), only while the second controller existed: from
-    # after it was started, beginning before it was stopped (the fixture stopped it only
-    # once the plant had reported the conflict), until before the plant reported one
-    # publisher again
-    assert np.all(rec.u[conflict] == 0.0)
-    s = rec.pub[conflict]                      # when the plant decided those steps
-    assert ph.t["rogue_start"] < s.min() < ph.t["rogue_stop"], (s.min(), ph.t)
-    assert s.max() < ph.t["rogue_single"]
-    # the plant's own count agrees with its record (less what the recorder lost)
-    end = (ph.data.get("sim_status_before_kill") or ph.data["sim_status_end"])["values"]
-    first, last = np.flatnonzero(conflict)[[0, -1]]
-    lo = rec.k[first - 1] if first > 0 else rec.k[first] - 1
-    hi = rec.k[last + 1] if last + 1 < rec.k.size else rec.k[last] + 1
-    n = int(conflict.sum())
-    lost = rec.holes_between(int(lo), int(hi))
-    assert n <= int(end["conflict_steps"]) <= n + lost, (n, lost, end["conflict_steps"])
-    assert int(end["cmd_conflicts"]) >= 1
-    # control resumed once the second controller was gone: the fixture waited for
-    # RESUMED_STEPS steps that applied a command after the plant reported one publisher again
-    # (steps the recorder lost count as possibly applying: those between the last conflict
-    # step and the first recorded step decided after the wait, the edge included)
-    k_conflict = int(rec.k[conflict][-1])
-    later = (rec.k > k_conflict) & rec.steps_of(0, ph.t["rogue_done"])
-    applied = later & np.isin(rec.why, APPLYING)
-    after = rec.k[(rec.k > k_conflict) & (rec.pub >= ph.t["rogue_done"])]
-    k_end = int(after[0]) if after.size else int(rec.k[-1]) + 1
-    assert int(applied.sum()) + rec.holes_between(k_conflict, k_end) >= RESUMED_STEPS
-    checked, _lost, bad = _law_check(rec, later)
+    # no step went passive for it; steps decided while the second one published were marked
+    # foreign_publisher, and every step of that window applied a command of the law
+    assert not np.any(rec.why == APPLIED_CONFLICT)
+    window = rec.steps_of(ph.data["rogue_status"]["t_ns"], ph.t["rogue_stop"])
+    foreign = rec.why == APPLIED_FOREIGN
+    assert np.any(foreign & window), "no step of the record says foreign_publisher"
+    assert np.all(np.isin(rec.why[window], APPLYING)), np.unique(rec.why[window])
+    checked, _lost, bad = _law_check(rec, window)
     assert checked >= 1 and not bad, bad[:5]
-    # figures: detection after the second publisher appeared in the graph (the listener
-    # polls it every 10 ms), two commands for one state in the recorder's copy
+    end = (ph.data.get("sim_status_before_kill") or ph.data["sim_status_end"])["values"]
+    assert int(end["foreign_publisher"]) >= 1 and int(end["cmd_conflicts"]) >= 1
+    assert int(end["conflict_steps"]) == 0
     seen = [s["t_ns"] for s in g.diag.of("graph: seat/actuator_cmd", ph.t["rogue_start"])
             if int(s["values"]["publishers"]) >= 2]
     detect = f"{(errs[0]['pub_ns'] - seen[0]) / 1e6:.0f} ms" if seen else "?"
-    in_win = (bag.cmd_log >= errs[0]["pub_ns"]) & (bag.cmd_log <= ph.t["rogue_stop"])
-    _, counts = np.unique(bag.cmd_stamp[in_win & ~bag.cmd_notice], return_counts=True)
-    print(f"\nsecond controller: conflict reported {detect} after its publisher appeared; "
-          f"u = 0 on {n} recorded steps; {int((counts >= 2).sum())} states answered twice "
-          "in the recorder's copy")
+    print(f"\nsecond controller: named {detect} after its publisher appeared; "
+          f"{int(end['foreign_publisher'])} of its commands refused; "
+          f"{int((foreign & window).sum())} recorded steps marked foreign_publisher, "
+          f"none passive for it")
 
 
 def test_monitor_sigkill_bag_recovers_and_a_restart_never_overwrites(graph_run):

@@ -11,7 +11,8 @@ fixture's finalizer, also when a test fails.
   discovery and one that knows the graph's address (ROS_STATIC_PEERS), see nothing and
   command nothing;
 * ``seatstack run --network --domain-id N``: it sees the graph, reads the plant's state, and
-  its commands reach the plant, which detects a second command publisher and goes passive.
+  its commands reach the plant, which refuses them (not its pinned controller's) and names
+  it in an ERROR.
 """
 from __future__ import annotations
 
@@ -145,7 +146,7 @@ def _case(netns: dict, run_dir: Path, run_args: list[str],
     sim = run.last_diagnostic("seat_sim")["values"]
     errors = [st["message"] for _t, st in run.diagnostics
               if st["name"].endswith("seat_sim") and st["level"] == 2
-              and "publishers on" in st["message"]]
+              and "foreign publisher on" in st["message"]]
     common = {"sim": sim, "conflicts": errors,
               "outsider_cmds": int((np.abs(run.u - OUTSIDER_U) < 1e-12).sum())}
     return {name: {"outsider": json.loads(path.read_text()), **common}
@@ -184,18 +185,19 @@ def test_with_network_another_namespace_sees_and_reaches_the_graph(cases):
     # how many states it got and how many of its commands reached the bag depend on how soon
     # discovery matched it on a loaded machine (printed below): at least one of each
     assert o["states"] >= 1 and o["command_readers"] == 2      # the plant and the recorder
-    # its commands reached the plant (and the bag); the plant refused to be driven by two
-    # publishers: ERROR naming the outsider, u = 0 while it was there
+    # its commands reached the plant (and the bag); the plant, pinned to its controller,
+    # refused every one of them (foreign_publisher) and named the outsider in an ERROR,
+    # without going passive
     assert c["outsider_cmds"] >= 1
     # (the ERROR names the second publisher's node once discovery has told the plant its
     # name: until then it reads _NODE_NAME_UNKNOWN_, which depends on the timing)
-    assert c["conflicts"] and "2 publishers on seat/actuator_cmd" in c["conflicts"][0]
-    assert all("publishers on seat/actuator_cmd" in m and "/lqr_controller" in m
-               for m in c["conflicts"])
+    assert c["conflicts"] and all("foreign publisher on seat/actuator_cmd" in m
+                                  and "/lqr_controller" in m for m in c["conflicts"])
     named = any("outsider" in m for m in c["conflicts"])
     print(f"\nthe plant's conflict ERROR {'names' if named else 'does not yet name'} the "
           "outsider's node")
-    assert int(c["sim"]["cmd_conflicts"]) >= 1 and int(c["sim"]["conflict_steps"]) > 0
+    assert int(c["sim"]["cmd_conflicts"]) >= 1 and int(c["sim"]["conflict_steps"]) == 0
+    assert int(c["sim"]["foreign_publisher"]) >= 1
     print(f"\n--network: the outsider got {o['states']} states (first after "
           f"{o['first_state_s']} s), {c['outsider_cmds']} of its {o['published']} commands "
-          f"are in the bag; the plant was passive {c['sim']['conflict_steps']} steps")
+          f"are in the bag; the plant refused {c['sim']['foreign_publisher']}")

@@ -36,9 +36,9 @@ ZERO_TOL = 1e-9
 
 # the reason codes of /seat/applied (seat_common.interfaces.APPLIED_*; not imported, so this
 # module needs no plant package)
-_FRESH, _HELD, _PASSIVE, _REFUSED, _CONFLICT = 0, 1, 2, 3, 4
+_FRESH, _HELD, _PASSIVE, _REFUSED, _CONFLICT, _FOREIGN = 0, 1, 2, 3, 4, 6
 #: reasons of a step that applied a command (the fresh one, or the one held)
-_APPLYING = (_FRESH, _HELD, _REFUSED)
+_APPLYING = (_FRESH, _HELD, _REFUSED, _FOREIGN)
 
 
 @dataclass(frozen=True)
@@ -153,7 +153,8 @@ def rule_violations(why: np.ndarray, age: np.ndarray, u: np.ndarray,
     """Indices of records that break the simulator's command rule (seat_sim.nodes.sim_node):
 
     fresh: age 0; held or refused: 1 <= age < timeout; passive: u = 0 and age >= timeout
-    (or -1: no command yet); conflict: u = 0. Any other reason is a violation too.
+    (or -1: no command yet); conflict: u = 0; foreign_publisher (a stranger's command was
+    refused; the controller's applied): 0 <= age < timeout. Any other reason is a violation.
     """
     why = np.asarray(why, dtype=np.int64)
     age = np.asarray(age, dtype=np.int64)
@@ -161,7 +162,8 @@ def rule_violations(why: np.ndarray, age: np.ndarray, u: np.ndarray,
     ok = ((why == _FRESH) & (age == 0)) \
         | (np.isin(why, (_HELD, _REFUSED)) & (age >= 1) & (age < timeout_steps)) \
         | ((why == _PASSIVE) & (u == 0.0) & ((age >= timeout_steps) | (age == -1))) \
-        | ((why == _CONFLICT) & (u == 0.0))
+        | ((why == _CONFLICT) & (u == 0.0)) \
+        | ((why == _FOREIGN) & (age >= 0) & (age < timeout_steps))
     return np.flatnonzero(~ok)
 
 
