@@ -96,9 +96,11 @@ def test_a_strangers_forged_commands_are_never_applied(drives):
     assert np.array_equal(rs.applied_u, ra.applied_u)
     assert att["aw"] == pytest.approx(alone["aw"], rel=1e-12, abs=1e-12)
     # the refusals are counted: each of the stranger's commands the plant took (all those
-    # sent while its reader was matched, less the few sent after the plant's last take)
+    # sent while its reader was matched, less those that arrived after the plant's last
+    # take: the stranger answers the last states while the drive ends; 2-7 in the runs,
+    # 1 % allowed)
     n = int(att["values"]["foreign_publisher"])
-    assert s["sent_matched"] - 5 <= n <= s["sent"], (n, s)
+    assert s["sent_matched"] - STEPS // 100 <= n <= s["sent"], (n, s)
     assert np.any(rs.applied_why == APPLIED_FOREIGN)
     assert int(alone["values"]["foreign_publisher"]) == 0
     assert not np.any(ra.applied_why == APPLIED_FOREIGN)
