@@ -13,7 +13,7 @@ CORE = [
     "seat_sim.params", "seat_sim.model", "seat_sim.discrete", "seat_sim.kernels",
     "seat_sim.tyre", "seat_sim.paramspec",
     "seat_common.interfaces", "seat_common.paramspec", "seat_common.bag", "seat_common.cdr",
-    "seat_common.csvtable", "seat_common.loop", "seat_sim.device",
+    "seat_common.csvtable", "seat_common.loop", "seat_sim.device", "seat_common.publisher_pin",
     "seat_hardware.protocol", "seat_hardware.transport", "seat_hardware.emulator",
     "seat_hardware.session", "seat_hardware.secure",
     "seat_canopen.bus", "seat_canopen.cia402", "seat_canopen.faults", "seat_canopen.hub",
