@@ -62,8 +62,8 @@ def add_parser(p) -> None:
                    help="where the JSON and Markdown of the figures go [benchmarks/results]")
     p.add_argument("--plant", default="sim", choices=("sim", "canopen"),
                    help="canopen: the 1 kHz loop over the CAN bus (CANopen driver, hub, "
-                        "emulated drive) beside the UDP driver in the same run, no baseline; "
-                        "written to --results (docs/performance.md) [sim]")
+                        "emulated drive) beside the UDP driver and the simulator in the same "
+                        "run, no baseline; written to --results (docs/performance.md) [sim]")
     p.add_argument("--quiet", action="store_true", help="no status display")
     p.add_argument("--domain-id", type=int, default=None)
 
@@ -100,7 +100,7 @@ def run(args) -> int:
                              f"{args.controller!r}")
     if args.plant == "canopen":
         if args.lockstep or args.live or args.compose or args.load or args.start:
-            raise SeatstackError("--plant canopen runs the two driver plants in real time: "
+            raise SeatstackError("--plant canopen runs the plants in real time, one after the other: "
                                  "without --lockstep, --live, --compose, --load and --start")
         return _run_plants(args)
     if args.start < 0:
