@@ -100,8 +100,9 @@ def run(args) -> int:
                              f"{args.controller!r}")
     if args.plant == "canopen":
         if args.lockstep or args.live or args.compose or args.load or args.start:
-            raise SeatstackError("--plant canopen runs the plants in real time, one after the other: "
-                                 "without --lockstep, --live, --compose, --load and --start")
+            raise SeatstackError("--plant canopen runs the plants in real time, one after "
+                                 "the other: without --lockstep, --live, --compose, --load "
+                                 "and --start")
         return _run_plants(args)
     if args.start < 0:
         raise SeatstackError(f"--start must be >= 0 drives, got {args.start}")
