@@ -10,8 +10,9 @@ port, or a real ``socketcan can0``). What it implements:
 * the cycle, on SYNC (the host's clock): the RPDO received since the previous SYNC
   (controlword 0x6040, target torque 0x6071 in per mille of the rated force 0x6076, and
   0x2112, the sample it answers: the simulator's device rules then decide fresh, held or
-  passive exactly as the simulator does) is actuated at the next SYNC, over which the plant steps once (``seat_sim.device.SeatDevice``:
-  the simulator's rules, exact-ZOH kernel and actuator lag of eq. 4); the synchronous TPDOs
+  passive exactly as the simulator does) is actuated at the next SYNC, over which the plant
+  steps once (``seat_sim.device.SeatDevice``: the simulator's rules, exact-ZOH kernel and
+  actuator lag of eq. 4); the synchronous TPDOs
   then carry the new sample. The plant starts (sample 0, at rest on the road) at the first
   SYNC in OPERATION ENABLED; after that it steps on every SYNC, with torque 0 whenever the
   drive is not enabled. So the drive is in lockstep with the host by construction: the next

@@ -5,10 +5,10 @@ driver and the simulator, one after the other in the same bench run, measured th
 Each variant is a real-time ``seatstack run`` drive (its own launcher code, the LQR on the
 full state, the same road and seed): ``sim`` (the simulator node), ``driver`` (the UDP
 driver node and the hardware emulator) and ``canopen`` (the CANopen driver node, the CAN
-hub and the emulated CiA 402 drive); each one's a_w against the offline engine's. From the plant's own
-record (/seat/applied in the bag): the fresh, missed (held) and passive steps; from the
-driver's last status: the state-to-command latency p50 and p99 (the command's arrival at
-the driver minus the sample's publication) [ms]; from /proc: each process's CPU over the
+hub and the emulated CiA 402 drive); each one's a_w against the offline engine's. From the
+plant's own record (/seat/applied in the bag): the fresh, missed (held) and passive steps;
+from the plant's last status: the state-to-command latency p50 and p99 (the command's
+arrival at the plant minus the sample's publication) [ms]; from /proc: each process's CPU over the
 stepping phase (% of one core); for ``canopen`` the bus log: bus load, SYNC jitter and the
 SYNC-to-RPDO latency. Written with :func:`seat_common.results.write_results`.
 """

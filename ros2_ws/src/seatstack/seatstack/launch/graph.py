@@ -29,7 +29,8 @@ from seat_telemetry.nodes.bridge_params import check_params as check_bridge_para
 #: an absolute ROS namespace: /token[/token...], tokens [A-Za-z_][A-Za-z0-9_]*
 _NAMESPACE = re.compile(r"(/[A-Za-z_][A-Za-z0-9_]*)+/?")
 
-__all__ = ["NodeSpec", "NODES", "DRIVER_NODE", "CANOPEN_NODE", "PLANTS", "RunOptions", "build_params", "graph_nodes",
+__all__ = ["NodeSpec", "NODES", "DRIVER_NODE", "CANOPEN_NODE", "PLANTS", "RunOptions",
+           "build_params", "graph_nodes",
            "emulator_args", "load_params_file", "node_specs", "BRIDGE_NODE"]
 
 
