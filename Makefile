@@ -33,9 +33,10 @@ test: $(STAMP)
 	$(PY) -m pytest -n 2 --dist loadgroup --durations=15
 
 ## make check: the unit tier, under a minute: no test marked ros (node processes, DDS) or
-## slow (CLI subprocesses, colcon, the study); an unmarked test that starts a process fails
+## slow (CLI subprocesses, colcon, the study), on two workers; an unmarked test that starts a
+## process fails
 check: $(STAMP)
-	$(PY) -m pytest -m "not ros and not slow" -q
+	$(PY) -m pytest -n 2 --dist loadgroup -m "not ros and not slow" -q
 
 ## make study: the offline reproduction of the paper's study into out/study
 study: $(STAMP)
