@@ -34,7 +34,7 @@ SIM, CTL, MON = ("seat_sim.nodes.sim_node", "seat_control.nodes.controller_node"
 ROAD, REC = "road_profile.nodes.road_node", "seat_telemetry.nodes.recorder_node"
 CLASSES = "A, B, C, D, ISO-A, ISO-B, ISO-C, ISO-D, ISO-E, ISO-F, ISO-G, ISO-H"
 NODES = ("recorder, comfort_monitor, lqr_controller, road_profile, seat_sim, seat_driver, "
-         "foxglove_bridge")
+         "seat_canopen, foxglove_bridge")
 BRIDGE = "seat_telemetry.nodes.bridge_node"
 
 #: (id, argv, exit code, the exact stderr line). {d} is the case's own directory (holding
