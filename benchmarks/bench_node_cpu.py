@@ -29,17 +29,29 @@ import threading
 from pathlib import Path
 
 from seatstack.launch.cpu import TARGETS_PERCENT, DriveCpuWatch
-from seatstack.launch.graph import NODES
+from seatstack.launch.graph import CANOPEN_NODE, DRIVER_NODE, NODES
 
-MODULES = {n.module: n.name for n in NODES}
-MODULES["seatstack.nodes.composed"] = "composed"
+MODULES = {n.module: n.name for n in (*NODES, DRIVER_NODE, CANOPEN_NODE)}
+MODULES.update({"seatstack.nodes.composed": "composed", "seat_hardware.emulator": "emulator",
+                "seat_canopen.hub": "can_hub", "seat_canopen.drive": "can_drive"})
+#: the extra ``seatstack run`` options the in-process drive honours (others need --cli)
+IN_PROCESS_OPTIONS = ("--no-rt", "--compose")
+
+
+def plant_log(run_dir: Path, extra: list[str]) -> Path:
+    """The log in which the plant says ``graph complete: stepping``."""
+    if "--compose" in extra:
+        return run_dir / "logs" / "composed.log"
+    plant = extra[extra.index("--plant") + 1] if "--plant" in extra[:-1] else "sim"
+    name = {"driver": DRIVER_NODE.name, "canopen": CANOPEN_NODE.name}.get(plant, "seat_sim")
+    return run_dir / "logs" / f"{name}.log"
 
 
 def one_drive(duration_s: float, extra: list[str], domain_id: int, cli: bool) -> dict:
     """One drive; returns the watch's figures and the run directory."""
     run_dir = Path(tempfile.mkdtemp(prefix="seatstack_cpu_")) / "run"
     compose = "--compose" in extra
-    log = run_dir / "logs" / ("composed.log" if compose else "seat_sim.log")
+    log = plant_log(run_dir, extra)
     if cli:
         exe = Path(sys.executable).with_name("seatstack")
         proc = subprocess.Popen(
@@ -138,6 +150,10 @@ def main(argv: list[str] | None = None) -> int:
                          "graph on this machine does not cross-talk)")
     ap.add_argument("extra", nargs="*", help="extra `seatstack run` options (after --)")
     args = ap.parse_args(argv)
+    ignored = [e for e in args.extra if e.startswith("-") and e not in IN_PROCESS_OPTIONS]
+    if ignored and not args.cli:
+        ap.error(f"the in-process drive honours only {', '.join(IN_PROCESS_OPTIONS)}; "
+                 f"add --cli for {' '.join(ignored)}")
     runs = [one_drive(args.duration, list(args.extra), args.domain_id, args.cli)
             for _ in range(args.repeats)]
     paths = write(runs, args.duration, list(args.extra), args.cli, out_dir=args.results,
