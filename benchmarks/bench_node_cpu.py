@@ -29,11 +29,11 @@ import threading
 from pathlib import Path
 
 from seatstack.launch.cpu import TARGETS_PERCENT, DriveCpuWatch
+from seatstack.bench.plants import PLANT_MODULES
 from seatstack.launch.graph import CANOPEN_NODE, DRIVER_NODE, NODES
 
-MODULES = {n.module: n.name for n in (*NODES, DRIVER_NODE, CANOPEN_NODE)}
-MODULES.update({"seatstack.nodes.composed": "composed", "seat_hardware.emulator": "emulator",
-                "seat_canopen.hub": "can_hub", "seat_canopen.drive": "can_drive"})
+MODULES = {**{n.module: n.name for n in NODES}, **PLANT_MODULES,
+           "seatstack.nodes.composed": "composed"}
 #: the extra ``seatstack run`` options the in-process drive honours (others need --cli)
 IN_PROCESS_OPTIONS = ("--no-rt", "--compose")
 

@@ -40,32 +40,20 @@ _PLANT_NODE = {"sim": "seat_sim", "driver": "seat_driver", "canopen": "seat_cano
 SEED = 4
 
 
-def _watch_class():
-    from seatstack.launch.cpu import DriveCpuWatch
-
-    class _Watch(DriveCpuWatch):
-        """The UDP driver's drive ends when its emulator says so: that is its end too (and
-        the driver exits soon after: read every 20 ms, not to find it gone)."""
-
-        def _log_has(self, text: str) -> bool:
-            return super()._log_has(text) or (
-                text == "drive complete"
-                and super()._log_has("reports the end of the drive"))
-    return _Watch
-
-
 def _variant(plant: str, duration_s: float, rt: bool, domain_id: int | None,
              root: Path) -> dict:
     from seat_analysis.extract import load_run
     from seat_common.interfaces import APPLIED_FRESH, APPLIED_HELD, APPLIED_PASSIVE
     from seatstack.commands.run import launch_graph
+    from seatstack.launch.cpu import DriveCpuWatch
     from seatstack.launch.graph import RunOptions
     run_dir = root / plant
     (run_dir / "logs").mkdir(parents=True)
     node = _PLANT_NODE[plant]
     opt = RunOptions(road="B", speed_kmh=100.0, controller="lqr", duration_s=duration_s,
                      rt=rt, plant=plant, seed=SEED)
-    watch = _watch_class()(os.getpid(), run_dir / "logs" / f"{node}.log", PLANT_MODULES,
+    # (read every 20 ms: the UDP driver exits soon after its device reports the end)
+    watch = DriveCpuWatch(os.getpid(), run_dir / "logs" / f"{node}.log", PLANT_MODULES,
                           launcher_tid=threading.get_native_id(), period_s=0.02)
     watch.start()
     try:

@@ -24,7 +24,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-__all__ = ["CLK_TCK", "cpu_seconds", "Mark", "CpuSampler", "cpu_percent", "graph_processes",
+__all__ = ["DRIVE_END_TEXTS", "CLK_TCK", "cpu_seconds", "Mark", "CpuSampler", "cpu_percent", "graph_processes",
            "node_name_of", "rss_mb", "DriveCpuWatch", "TARGETS_PERCENT"]
 
 #: Targets for the nodes around the loop, % of one core during a drive (plant and controller
@@ -145,6 +145,11 @@ def graph_processes(launcher_pid: int, modules: Mapping[str, str]) -> dict[str, 
     return out
 
 
+#: what a plant logs at the end of its drive (the simulator, the CANopen driver; the UDP
+#: driver when its device reports the end)
+DRIVE_END_TEXTS = ("drive complete", "reports the end of the drive")
+
+
 class DriveCpuWatch(threading.Thread):
     """CPU of a launcher's node processes over the stepping phase of one drive (a thread).
 
@@ -216,7 +221,7 @@ class DriveCpuWatch(threading.Thread):
                     rss = rss_mb(pids[n])
                     if rss is not None and rss > self.rss_mb.get(n, 0.0):
                         self.rss_mb[n] = rss
-            if at_end is None and self._log_has("drive complete"):
+            if at_end is None and any(self._log_has(t) for t in DRIVE_END_TEXTS):
                 at_end = m
             nodes_left = any(c is not None for n, c in m.cpu_s.items() if n != "launcher")
             if (at_end is not None and not nodes_left) or self.stop.is_set():
