@@ -89,7 +89,9 @@ def one_drive(duration_s: float, extra: list[str], domain_id: int, cli: bool) ->
 
 def results_name(extra: list[str], cli: bool = False) -> str:
     """``bench_node_cpu``, with the extra ``seatstack run`` options (and ``--cli``) in it."""
-    parts = [re.sub(r"[^a-z0-9.-]+", "-", e.lower()).strip("-") for e in extra]
+    # (a file, such as a params file, by its stem: the name must not depend on where it is)
+    parts = [re.sub(r"[^a-z0-9.-]+", "-", (Path(e).stem if "/" in e else e).lower()).strip("-")
+             for e in extra]
     parts += ["cli"] if cli else []
     return "_".join(["bench_node_cpu", *[p for p in parts if p]])
 
