@@ -2,7 +2,8 @@
 separate process: u = 0.99, the seat's frame, the stamp of each state it receives, so every
 forged command answers a real sample). Real processes, real rclpy and Fast DDS.
 
-Each plant (the simulator; the actuator driver with its emulator) runs one 5 s lockstep
+Each plant (the simulator; the actuator driver with its emulator; the CANopen driver with
+its emulated CiA 402 drive) runs one 5 s lockstep
 drive with the stranger and the same drive without it. In lockstep the plant steps once the
 answer to its state has arrived, so the drive with the stranger must equal the drive
 without it: the plant's own record of every step (/seat/applied: u applied, reason) and the
@@ -33,6 +34,12 @@ STRANGER = [sys.executable, str(Path(__file__).with_name("stranger.py"))]
 DRIVE_S = 5
 STEPS = DRIVE_S * 1000
 FORGED_U = 0.99
+#: the node of each plant (``seatstack run --plant``)
+PLANT_NODE = {"sim": "seat_sim", "driver": "seat_driver", "canopen": "seat_canopen"}
+#: how close an applied u may come to the forged one: the driver reports the device's
+#: float32; the CANopen drive the force 0x6074 in per mille of its rated 20 N (0x6076), a
+#: step of 0.02 N / ka 650 N = 3.1e-5 in u (0.99 is 32175 per mille exactly)
+FORGED_TOL = {"sim": 1e-6, "driver": 1e-6, "canopen": 1.5e-5}
 
 
 def drive(tmp: Path, plant: str, stranger: bool) -> dict:
@@ -64,7 +71,7 @@ def drive(tmp: Path, plant: str, stranger: bool) -> dict:
                 p.wait()
     run = load_run(d / "run")
     a, missing = uniform_accel(run)
-    name = "seat_sim" if plant == "sim" else "seat_driver"
+    name = PLANT_NODE[plant]
     return dict(run=run, aw=evaluate(a, 1000.0).aw_rms, missing=missing,
                 values=run.last_diagnostic(name)["values"],
                 errors=[st["message"] for _t, st in run.diagnostics
@@ -72,7 +79,7 @@ def drive(tmp: Path, plant: str, stranger: bool) -> dict:
                 stranger=json.loads((d / "stranger.json").read_text()) if stranger else None)
 
 
-@pytest.fixture(scope="module", params=["sim", "driver"])
+@pytest.fixture(scope="module", params=list(PLANT_NODE))
 def drives(request, tmp_path_factory):
     tmp = tmp_path_factory.mktemp(f"stranger_{request.param}")
     return request.param, drive(tmp, request.param, False), drive(tmp, request.param, True)
@@ -90,7 +97,7 @@ def test_a_strangers_forged_commands_are_never_applied(drives):
     # the plant's own record: no step applied the forged value, every step applied the
     # controller's answer to its state (fresh), and the same u as the drive without it
     # (the driver reports the device's float32: 0.99 is then 0.99 to 1e-7)
-    assert not np.any(np.abs(rs.applied_u - FORGED_U) < 1e-6)
+    assert not np.any(np.abs(rs.applied_u - FORGED_U) < FORGED_TOL[plant])
     assert np.all(np.isin(rs.applied_why, (APPLIED_FRESH, APPLIED_FOREIGN)))
     assert np.all(rs.applied_age == 0)
     assert np.array_equal(rs.applied_u, ra.applied_u)

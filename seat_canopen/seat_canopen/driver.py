@@ -5,7 +5,10 @@ bring-up, SYNC) to the device rules of the simulator (:class:`seat_sim.device.Co
 which command is taken) and to the sample grid of the graph: sample k of the drive is
 published with stamp ``stamp0 + k dt``, its sensors first, the state last, and the record of
 step k -> k+1 (``/seat/applied``: the torque the drive reports it applied over that step,
-0x6074, as u) with the stamp of state k, as the simulator does. The ROS node
+0x6074, as u) with the stamp of state k, as the simulator does. Commands are taken only
+from the pinned controller (:class:`seat_common.publisher_pin.PublisherPin`, as the
+simulator and the actuator driver): a stranger's are refused by the rules, counted
+``foreign_publisher``, and the step's record says so. The ROS node
 (:mod:`seat_canopen.nodes.canopen_driver_node`) implements :class:`DriverPort`.
 
 Lockstep: the link sends the next SYNC only once the controller has answered the newest
@@ -18,9 +21,10 @@ import threading
 import time
 from typing import Protocol
 
-from seat_common.interfaces import (APPLIED_FRESH, APPLIED_HELD, APPLIED_INACTIVE,
-                                    APPLIED_PASSIVE)
+from seat_common.interfaces import (APPLIED_FOREIGN, APPLIED_FRESH, APPLIED_HELD,
+                                    APPLIED_INACTIVE, APPLIED_PASSIVE, TOPICS)
 from seat_common.loop import LatencyRing
+from seat_common.publisher_pin import PublisherPin
 from seat_sim.device import WINDOW_SAMPLES, CommandRules, sample_of_stamp
 
 from .link import SW_DEADLINE, SW_HELD, CanopenLink, LinkConfig, LinkError, Sample
@@ -60,23 +64,30 @@ class DriverPort(Protocol):
         """The bus is gone: the node ends with an error (``text``: one line)."""
 
 
-def applied_reason(active: bool, passive: bool, statusword: int) -> int:
+def applied_reason(active: bool, passive: bool, statusword: int,
+                   stranger: bool = False) -> int:
     """The ``/seat/applied`` reason code of a step from the drive's statusword (bit 8 held,
-    bit 14 RPDO deadline: :mod:`.cia402`) and the host's state."""
+    bit 14 RPDO deadline: :mod:`.cia402`) and the host's state; ``stranger``: a stranger's
+    command was refused over the step (foreign_publisher, unless u = 0 is passive)."""
     if not active:
         return APPLIED_INACTIVE
     if passive or statusword & 0x6F != 0x27 or statusword & SW_DEADLINE:
         return APPLIED_PASSIVE
+    if stranger:
+        return APPLIED_FOREIGN
     return APPLIED_HELD if statusword & SW_HELD else APPLIED_FRESH
 
 
 class CanopenDriver:
     """The driver (see the module). ``link_cfg``: the bus and drive; ``ka_n`` the force at
     u = 1 [N]; ``timeout_steps`` the command timeout in samples; ``max_steps`` the drive's
-    length (0: until stopped); ``clock_every`` lockstep /clock period [samples]."""
+    length (0: until stopped); ``clock_every`` lockstep /clock period [samples];
+    ``controller_gid`` the command publisher's GID given at bring-up (None: pinned from the
+    graph, :meth:`observe_publishers`)."""
 
     def __init__(self, link_cfg: LinkConfig, port: DriverPort, ka_n: float, timeout_steps: int,
-                 max_steps: int = 0, clock_every: int = 10, wait_for_graph_s: float = 30.0):
+                 max_steps: int = 0, clock_every: int = 10, wait_for_graph_s: float = 30.0,
+                 controller_gid: bytes | None = None):
         self.port = port
         self.cfg = link_cfg
         self.ka_n = float(ka_n)
@@ -85,6 +96,7 @@ class CanopenDriver:
         self.clock_every = max(1, int(clock_every))
         self.wait_for_graph_s = float(wait_for_graph_s)
         self.rules = CommandRules(timeout_steps, window=_LAT_RING)
+        self.pin = PublisherPin(controller_gid)
         self.latency = LatencyRing(_LAT_RING)
         self._pub_wall = [0] * 1024
         self.link: CanopenLink | None = None
@@ -94,7 +106,7 @@ class CanopenDriver:
         self.done = False
         self.ident: dict = {}
         self.c = dict(published=0, sample_gaps=0, cmd_received=0, cmd_sent=0, cmd_inactive=0,
-                      lockstep_flush_timeouts=0, start_timeouts=0)
+                      lockstep_flush_timeouts=0, start_timeouts=0, cmd_conflicts=0)
         self._starter: threading.Thread | None = None
 
     # ------------------------------------------------------------------ lifecycle
@@ -167,6 +179,21 @@ class CanopenDriver:
                                         f"{n}={v}" for n, v in link.c.items()))
 
     # ------------------------------------------------------------------ commands
+    def admit(self, gid: bytes) -> bool:
+        """True if a command from publisher ``gid`` is the pinned controller's; a stranger's
+        is refused by the rules (never sent, counted ``foreign_publisher``)."""
+        if self.pin.admit(gid):
+            return True
+        self.rules.refuse_stranger()
+        return False
+
+    def observe_publishers(self, event: str) -> None:
+        """The pin's event of the graph's command publishers (``watch_publishers``): a new
+        stranger is an ERROR naming it; control goes on with the controller's commands."""
+        if event == "stranger":
+            self.c["cmd_conflicts"] += 1
+            self.port.event("ERROR", self.pin.error(TOPICS.command))
+
     def offer(self, stamp_ns: int, u: float, received_ns: int) -> None:
         """A command u [-] answering the sample of ``stamp_ns`` (received at ``received_ns``,
         system clock [ns]): the device rules take or refuse it; a taken one goes out in
@@ -203,7 +230,8 @@ class CanopenDriver:
         if self.k >= 0 and k > 0:
             j = k - 1
             link = self.link
-            why = applied_reason(self.active, link is not None and link.passive, s.statusword)
+            why = applied_reason(self.active, link is not None and link.passive, s.statusword,
+                                 self.rules.stranger_seen())
             ref = self.rules.j
             age = j - ref if ref >= self.rules.first else -1
             port.publish_applied(j, *self.stamp(j), s.applied_u, why, age)
@@ -239,7 +267,8 @@ class CanopenDriver:
         v = dict(self.c)
         rc = self.rules.counters
         v.update(cmd_nan=rc["cmd_nan"], cmd_clamped=rc["cmd_clamped"],
-                 cmd_foreign=rc["cmd_foreign"], cmd_late=rc["cmd_late"])
+                 cmd_foreign=rc["cmd_foreign"], cmd_late=rc["cmd_late"],
+                 foreign_publisher=rc["foreign_publisher"])
         link = self.link
         if link is not None:
             v.update({f"link_{n}": x for n, x in link.c.items()})
@@ -261,6 +290,8 @@ class CanopenDriver:
             return "ERROR", f"{link.passive_why}: commanding zero torque"
         if not self.active:
             return "WARN", "inactive: zero torque"
+        if self.pin.strangers:
+            return "ERROR", self.pin.error(TOPICS.command)
         if self.k < 0:
             return "WARN", "waiting for the controller and subscribers"
         return "OK", "running"

@@ -4,7 +4,8 @@ The ROS adapter of :class:`seat_canopen.driver.CanopenDriver` (the logic, no rcl
 declares the parameters (:mod:`.canopen_params`), publishes /seat/imu, /bus/floor_imu,
 /bus/tyre_force (with the emulator's state block) or /seat/stroke (without), /seat/state,
 /seat/applied, /clock (lockstep) and /diagnostics, and hands each /seat/actuator_cmd to the
-driver from its own command thread. The lifecycle drives the CiA 402 power state machine:
+driver from its own command thread, the pinned controller's only (its publisher GID:
+:mod:`seat_common.gid_take`, :mod:`seat_common.publisher_pin`). The lifecycle drives the CiA 402 power state machine:
 configure (NMT pre-operational, identity and 0x6502 checks, SDO configuration), activate
 (NMT operational, Shutdown, Switch on; Enable operation once the graph is complete),
 deactivate (zero torque, Disable operation), cleanup (NMT stop). See docs/hardware.md.
@@ -18,6 +19,8 @@ from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 
+from seat_common.cdr import CdrError, read_vector3_stamped
+from seat_common.gid_take import GidSubscription, watch_publishers
 from seat_common.interfaces import (CLOCK_QOS, CMD_NOTICE_PASSIVE, CONTROL_SUB, FRAME_BODY,
                                     LOCKSTEP_SUB, RECORDED_PUB, STATE_JOINTS, TOPICS)
 from seat_common.lifecycle import ManagedNode
@@ -25,7 +28,8 @@ from seat_common.messages import TYRE_FRAME, imu_message
 from seat_common.node import (ERROR, OK, WARN, Diagnostics, StartupError, apply_rt_params,
                               apply_rt_settings, declare_params, flush_publishers,
                               mark_finished, qos_profile, run_node)
-from seat_common.polling import PolledSubscription, SubscriptionWaiter
+from seat_common.polling import SubscriptionWaiter
+from seat_common.publisher_pin import parse_gid
 
 from ..driver import CanopenDriver, LinkError
 from ..link import Sample
@@ -49,12 +53,13 @@ class CanopenDriverNode(ManagedNode):
             raise StartupError("seat_canopen: parameter max_torque_pm must be > 0")
         try:
             lc = link_config(cfg)
+            gid = parse_gid(cfg["command_publisher_gid"])
         except (TypeError, ValueError) as exc:
             raise StartupError(f"seat_canopen: {exc}") from None
         self.drv = CanopenDriver(
             lc, self, cfg["ka"], max(1, int(round(cfg["command_timeout_s"] / dt_s))),
             int(round(cfg["duration_s"] / dt_s)) if cfg["duration_s"] else 0,
-            max(1, int(round(cfg["clock_period_s"] / dt_s))), cfg["wait_for_graph_s"])
+            max(1, int(round(cfg["clock_period_s"] / dt_s))), cfg["wait_for_graph_s"], gid)
         q = qos_profile(RECORDED_PUB)
         pub = self.create_publisher
         self.pub_imu = pub(Imu, TOPICS.imu, q)
@@ -66,8 +71,8 @@ class CanopenDriverNode(ManagedNode):
         self.pub_clock = pub(Clock, "/clock", qos_profile(CLOCK_QOS)) if cfg["lockstep"] \
             else None
         self.diag = Diagnostics(self)
-        self.cmd_sub = PolledSubscription(self, Vector3Stamped, TOPICS.command, qos_profile(
-            LOCKSTEP_SUB if cfg["lockstep"] else CONTROL_SUB))
+        self.cmd_sub = GidSubscription(self, Vector3Stamped, TOPICS.command, qos_profile(
+            LOCKSTEP_SUB if cfg["lockstep"] else CONTROL_SUB))     # with the sender's GID
         fid = cfg["frame_id"]
         self.imu_msg = imu_message(fid, cfg["accel_noise_std"])
         self.floor_msg = imu_message(FRAME_BODY, cfg["accel_noise_std"])
@@ -89,6 +94,8 @@ class CanopenDriverNode(ManagedNode):
                                             daemon=True)
         self._cmd_thread.start()
         self.create_timer(1.0, self._publish_diagnostics)
+        self.create_timer(0.1, lambda: self.drv.observe_publishers(  # pin; name strangers
+            watch_publishers(self, self.drv.pin, TOPICS.command)))
         self.get_logger().info(f"CANopen driver for drive {cfg['node_id']} on "
                                f"{cfg['interface']} {cfg['channel']}, {cfg['rate_hz']:g} Hz"
                                + (", lockstep" if cfg["lockstep"] else ""))
@@ -187,9 +194,8 @@ class CanopenDriverNode(ManagedNode):
     def graph_ready(self) -> str:
         cfg = self.cfg
         n = cfg["min_subscribers"]
-        ctrl = not cfg["require_controller"] or (
-            self.count_publishers(TOPICS.command) > 0
-            and self.pub_state.get_subscription_count() > 0)
+        ctrl = not cfg["require_controller"] or (             # the controller is pinned
+            self.drv.pin.gid is not None and self.pub_state.get_subscription_count() > 0)
         if ctrl and self.pub_state.get_subscription_count() >= n \
                 and self.pub_imu.get_subscription_count() >= n:
             return ""
@@ -227,22 +233,24 @@ class CanopenDriverNode(ManagedNode):
         cfg = self.cfg
         apply_rt_settings(self, cfg["rt_priority"], -1, False, threading.get_native_id())
         waiter = SubscriptionWaiter(self, [self.cmd_sub])
-        take = self.cmd_sub.take
-        offer = self.drv.offer
+        take, admit, offer = self.cmd_sub.take, self.drv.admit, self.drv.offer
         fid = cfg["frame_id"]
         while self._running and self.context.ok():
             if not waiter.wait(0.05):
                 continue
             while (r := take()) is not None:
-                msg = r[0]
-                if msg.vector.x == CMD_NOTICE_PASSIVE:
+                if not admit(r[2]):          # a stranger's: refused, never sent
                     continue
-                if msg.header.frame_id != fid:
+                try:
+                    sec, nsec, frame, notice, _y, u = read_vector3_stamped(r[0])
+                except CdrError:
+                    frame, notice = None, 0.0    # malformed: not for this frame
+                if notice == CMD_NOTICE_PASSIVE:
+                    continue
+                if frame != fid:
                     self.cmd_frame += 1
                     continue
-                s = msg.header.stamp
-                offer(s.sec * 1_000_000_000 + s.nanosec, msg.vector.z,
-                      r[1]["received_timestamp"])
+                offer(sec * 1_000_000_000 + nsec, u, r[1])
 
     # ------------------------------------------------------------------ diagnostics
     def _publish_diagnostics(self) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from seat_common.interfaces import COMMAND_TIMEOUT_S, FRAME_SEAT
 from seat_common.paramspec import RT_PARAMS, ParamSpec
+from seat_common.publisher_pin import PIN_PARAM
 from seat_sim.params import TABLE1
 
 from ..drive import EDS_PATH
@@ -70,6 +71,7 @@ CANOPEN_PARAMS = (
               "the newest sample; publish /clock"),
     ParamSpec("clock_period_s", 0.05, "lockstep: publish /clock every this much drive time",
               "s", lo=0.0, hi=1.0),
+    PIN_PARAM,
 ) + RT_PARAMS + LIFECYCLE_PARAMS
 
 
