@@ -17,7 +17,7 @@ import can
 # waits for the rest, as it should: not worth a line per frame
 logging.getLogger("can.interfaces.socketcand.socketcand").setLevel(logging.ERROR)
 
-__all__ = ["parse_bus_options", "bus_kwargs", "CountingBus", "set_rt_priority"]
+__all__ = ["parse_bus_options", "bus_kwargs", "CountingBus", "BusErrorWatch", "set_rt_priority"]
 
 
 def set_rt_priority(priority: int) -> str:
@@ -117,3 +117,17 @@ class CountingBus(can.BusABC):
     @property
     def state(self):
         return self._bus.state
+
+
+class BusErrorWatch(can.Listener):
+    """A listener that only reports the bus going away (the notifier's receive failed) to
+    ``on_error(exc)``: for the driver's link and the emulated drive alike."""
+
+    def __init__(self, on_error) -> None:
+        self._on_error = on_error
+
+    def on_message_received(self, msg: can.Message) -> None:
+        pass
+
+    def on_error(self, exc: Exception) -> None:
+        self._on_error(exc)

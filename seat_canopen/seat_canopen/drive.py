@@ -61,7 +61,8 @@ from seat_sim.kernels import warm_up
 from seat_sim.model import FA
 from seat_sim.params import PARAM_UNITS, TABLE1
 
-from .bus import CountingBus, bus_kwargs, parse_bus_options, set_rt_priority
+from .bus import (BusErrorWatch, CountingBus, bus_kwargs, parse_bus_options,
+                  set_rt_priority)
 from .cia402 import CW_FAULT_RESET, SW_DEADLINE, SW_HELD, State, next_state, statusword
 
 __all__ = ["DriveConfig", "Drive", "EDS_PATH", "parse_args", "main"]
@@ -101,19 +102,6 @@ class DriveConfig:
 
 def _log(msg: str) -> None:
     print(f"drive: {msg}", flush=True)
-
-
-class _BusWatch(can.Listener):
-    """Tells the drive when the bus goes away (the notifier's receive failed)."""
-
-    def __init__(self, on_error) -> None:
-        self._on_error = on_error
-
-    def on_message_received(self, msg: can.Message) -> None:
-        pass
-
-    def on_error(self, exc: Exception) -> None:
-        self._on_error(exc)
 
 
 class Drive:
@@ -186,7 +174,7 @@ class Drive:
     # ------------------------------------------------------------------ bus
     def connect(self) -> None:
         cfg = self.cfg
-        self.network.listeners.append(_BusWatch(self._on_bus_error))
+        self.network.listeners.append(BusErrorWatch(self._on_bus_error))
         self.bus = CountingBus(can.Bus(**bus_kwargs(cfg.interface, cfg.channel, cfg.bitrate,
                                                     parse_bus_options(cfg.bus_options))))
         self.network.bus = self.bus

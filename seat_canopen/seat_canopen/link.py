@@ -39,7 +39,7 @@ from canopen.profiles.p402 import BaseNode402
 
 from seat_common.deadline import wait_for_deadline
 
-from .bus import CountingBus, bus_kwargs, parse_bus_options
+from .bus import BusErrorWatch, CountingBus, bus_kwargs, parse_bus_options
 
 __all__ = ["LinkConfig", "Sample", "CanopenLink", "LinkError", "Node402", "TPDO_LAYOUT"]
 
@@ -166,7 +166,7 @@ class CanopenLink:
             raise LinkError(f"bus {cfg.interface} {cfg.channel}: {exc}") from None
         self.bus = CountingBus(raw)
         self.network = canopen.Network(self.bus)
-        self.network.listeners.append(_Watch(self._on_bus_error))
+        self.network.listeners.append(BusErrorWatch(self._on_bus_error))
         self.network.connect()
         try:
             self.node = Node402(cfg.node_id, cfg.eds)
@@ -519,14 +519,3 @@ class CanopenLink:
                 self.send_torque(self.k, 0)
             except Exception:
                 pass
-
-
-class _Watch(can.Listener):
-    def __init__(self, on_error) -> None:
-        self._on_error = on_error
-
-    def on_message_received(self, msg: can.Message) -> None:
-        pass
-
-    def on_error(self, exc: Exception) -> None:
-        self._on_error(exc)
